@@ -4,7 +4,8 @@ Robots: the example-robot-data URDFs of the UR5 (6 joints, tip ``tool0``) and th
 ``panda_hand_tcp``), loaded by both libraries. Pinocchio is timed as ``forwardKinematics`` +
 ``updateFramePlacement`` + ``computeFrameJacobian`` (LOCAL_WORLD_ALIGNED), and as the cheaper
 ``computeJointJacobians`` + ``updateFramePlacement`` + ``getFrameJacobian``; the faster of the two is the
-reference. Batched: 10,000 configurations in one call, against Pinocchio called in a Python loop.
+reference. Batched: 10,000 configurations in one call, against Pinocchio called in a Python loop; ours
+on all cores and, for a per-core comparison, on one thread.
 
 Run: ``python benchmarks/bench_kinematics.py [--quick]``. Prints figures; asserts nothing.
 """
@@ -12,15 +13,18 @@ Run: ``python benchmarks/bench_kinematics.py [--quick]``. Prints figures; assert
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 from collections.abc import Callable
 from typing import Any
 
+import numba
 import numpy as np
 
 import robustik
 from robustik import Robot
+from robustik.commands.bench import cpu_name
 from robustik.robots.external import example_robot_data_urdf
 
 MODELS = {
@@ -51,6 +55,10 @@ def bench_robot(name: str, rel: str, base: str, tip: str, pin: Any, number: int,
     ours_sep = best_us(lambda: (robot.fk(q), robot.jacobian(q)), number)
     ours_one = best_us(lambda: robot.fk_jacobian(q), number)
     ours_batch = best_us(lambda: robot.fk_jacobian(Q), 3) / batch
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    ours_batch_1 = best_us(lambda: robot.fk_jacobian(Q), 3) / batch
+    numba.set_num_threads(threads)
 
     pin_us = pin_loop = float("nan")
     if pin is not None:
@@ -85,8 +93,8 @@ def bench_robot(name: str, rel: str, base: str, tip: str, pin: Any, number: int,
         pin_loop = best_us(pin_batch, 1, repeat=3) / batch
     print(
         f"{name:6} {robot.n:>2} | {ours_sep:>8.2f}µs {ours_one:>14.2f}µs {pin_us:>7.2f}µs "
-        f"{ours_one / pin_us:>6.2f} | {ours_batch:>12.3f}µs {pin_loop:>10.2f}µs "
-        f"{pin_loop / ours_batch:>7.1f}x"
+        f"{ours_one / pin_us:>6.2f} | {ours_batch:>12.3f}µs {ours_batch_1:>10.3f}µs {pin_loop:>10.2f}µs "
+        f"{pin_loop / ours_batch:>7.1f}x {pin_loop / ours_batch_1:>7.1f}x"
     )
 
 
@@ -97,8 +105,6 @@ def main() -> None:
     number = 200 if args.quick else 20000
     batch = 100 if args.quick else 10000
 
-    import numba
-
     try:
         import pinocchio as pin
     except ImportError:
@@ -108,20 +114,21 @@ def main() -> None:
         f"pinocchio {pin.__version__ if pin else 'not installed'}"
     )
     print(
-        f"Python {platform.python_version()} on {platform.processor() or platform.machine()}, "
-        f"{platform.system()}"
+        f"Python {platform.python_version()}, {platform.system()}, {cpu_name()}, {os.cpu_count()} CPUs, "
+        f"numba threads {numba.get_num_threads()}"
     )
     header = (
         f"{'robot':6} {'n':>2} | {'ours fk+J':>10} {'ours fk_jacobian':>16} {'pin fk+J':>9} "
-        f"{'ratio':>6} | {'ours batch/cfg':>14} {'pin loop/cfg':>12} {'speed-up':>8}"
+        f"{'ratio':>6} | {'ours batch/cfg':>14} {'1 thread':>12} {'pin loop/cfg':>12} {'speed-up':>8} "
+        f"{'1 thread':>8}"
     )
     print(header)
     print("-" * len(header))
     for name, (rel, base, tip) in MODELS.items():
         bench_robot(name, rel, base, tip, pin, number, batch)
     print(
-        "ratio = ours fk_jacobian / Pinocchio (goal <= 1.5); speed-up = Pinocchio loop / ours batched "
-        "(goal >= 10)"
+        f"ratio = ours fk_jacobian / Pinocchio (goal <= 1.5); speed-up = Pinocchio loop / ours batched "
+        f"(goal >= 10) on {numba.get_num_threads()} threads, and on 1"
     )
 
 

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import math
 
+import numba as nb
 import numpy as np
 import pytest
 
 from robustik import InvalidInput, InvalidParameter, Joint, ModelError, Robot, RobustikError, robots
 from robustik.model.checks import finite_difference_jacobian
+from robustik.model.kinematics import SINCOS_MAX, sincos
 from robustik.spatial import pose_error, rotx, roty, rotz, so3_exp, so3_log, transl
 
 
@@ -244,3 +246,70 @@ def test_so3_log_inverts_exp(angle, rng):
         w = so3_log(so3_exp(angle * axis))
         assert np.linalg.norm(w) == pytest.approx(angle, abs=1e-9)
         np.testing.assert_allclose(so3_exp(w), so3_exp(angle * axis), atol=1e-9)
+
+
+def test_sincos_matches_the_math_library():
+    # The kernels' own sine and cosine (vectorisable) against libm, over every range a joint sees,
+    # the quadrant boundaries, zeros and tiny angles, and the fallback beyond SINCOS_MAX.
+    rng = np.random.default_rng(7)
+    x = np.concatenate(
+        [
+            rng.uniform(-4.0, 4.0, 20000),
+            rng.uniform(-SINCOS_MAX, SINCOS_MAX, 20000),
+            np.arange(-400, 401) * (math.pi / 4),
+            np.nextafter(np.arange(-400, 401) * (math.pi / 4), math.inf),
+            [0.0, -0.0, 1e-300, 5e-324, SINCOS_MAX, -SINCOS_MAX, np.nextafter(SINCOS_MAX, math.inf), 1e300],
+        ]
+    )
+    s, c = sincos_many(x)
+    ms, mc = np.sin(x), np.cos(x)
+    # Two units in the last place of libm's value (libm itself is within one of the exact value).
+    assert np.all(np.abs(s - ms) <= 2 * np.spacing(np.abs(ms)))
+    assert np.all(np.abs(c - mc) <= 2 * np.spacing(np.abs(mc)))
+    # The same inside the compiled kernels (compiled with fast-math flags that must not reorder the
+    # reduction): a single revolute joint about z, whose pose is Rz(q), single and batched.
+    turn = Robot([Joint("z", "continuous", np.eye(4), np.array([0.0, 0.0, 1.0]))])
+    T = turn.fk(x[:, None])
+    for k in rng.integers(0, x.size, 300):
+        np.testing.assert_array_equal(turn.fk(x[k : k + 1])[:2, 0], T[k, :2, 0])
+    for got, want in ((T[:, 1, 0], ms), (T[:, 0, 0], mc), (-T[:, 0, 1], ms)):
+        assert np.all(np.abs(got - want) <= 2 * np.spacing(np.abs(want)))
+
+
+@nb.njit(cache=False)
+def sincos_many(x):
+    s = np.empty_like(x)
+    c = np.empty_like(x)
+    for i in range(x.size):
+        s[i], c[i] = sincos(x[i])
+    return s, c
+
+
+@pytest.mark.parametrize("count", [1, 31, 32, 33, 70])
+def test_batch_blocks_match_single_with_prismatic_and_oblique_axes(count, rng):
+    # The batch walks blocks of LANES configurations together; partial blocks, a prismatic joint,
+    # oblique axes and a continuous joint many turns out (beyond SINCOS_MAX) must not change a bit of
+    # the answer beyond rounding.
+    robot = Robot(
+        [
+            Joint("a", "revolute", transl(0.1, -0.2, 0.3) @ rotx(0.4), np.array([1.0, 2.0, -0.5]), -3, 3),
+            Joint("b", "prismatic", transl(0.3, 0, 0.1), np.array([0.0, 1.0, 1.0]), -0.5, 0.5),
+            Joint("c", "continuous", rotz(0.3) @ transl(0, 0.2, 0), np.array([0.0, 0.0, -1.0])),
+            Joint("d", "revolute", transl(0, 0, 0.4), np.array([0.3, -0.1, 0.9]), -2, 2),
+        ],
+        tip=transl(0.05, 0.0, 0.1) @ rotx(1.0),
+    )
+    Q = robot.random_q(rng, count)
+    Q[::3, 2] += 2 * math.pi * 40000  # about 2.5e5 rad: the library fallback
+    T, J = robot.fk_jacobian(Q)
+    origins, axes = robot.joint_axes(Q)
+    for k, q in enumerate(Q):
+        Tk, Jk = robot.fk_jacobian(q)
+        np.testing.assert_allclose(T[k], Tk, atol=1e-14)
+        np.testing.assert_allclose(J[k], Jk, atol=1e-14)
+        ok, ak = robot.joint_axes(q)
+        np.testing.assert_allclose(origins[k], ok, atol=1e-14)
+        np.testing.assert_allclose(axes[k], ak, atol=1e-14)
+    wrapped = Q.copy()
+    wrapped[:, 2] = np.remainder(wrapped[:, 2], 2 * math.pi)
+    np.testing.assert_allclose(robot.fk(wrapped), T, atol=1e-9)  # 2.5e5 rad carries ~3e-11 rad of rounding

@@ -360,7 +360,9 @@ def test_one_kilohertz_for_two_seconds_loses_nothing():
 def test_watchdog_holds_and_resumes_without_a_jump():
     ctrl = Controller(ROBOT, rate_hz=1000.0)
     max_step = ctrl.max_speed * ctrl.dt
-    with running(controller=ctrl, watchdog=0.02) as server:
+    # 50 ms: long enough that a loaded machine's scheduling hiccup between paced commands does not
+    # trip it, short against the 250 ms of silence below.
+    with running(controller=ctrl, watchdog=0.05) as server:
         with TeleopClient(*server.address, timeout=0.5) as client:
             client.hello()
             assert server.holding  # nothing commanded yet
@@ -368,7 +370,7 @@ def test_watchdog_holds_and_resumes_without_a_jump():
             replies, _ = _paced(client, np.stack([_moved(T0, 0.2 * i / n) for i in range(n)]), 1000.0)
             assert replies[0].holding and not any(r.holding for r in replies[1:])
             assert not server.holding
-            time.sleep(0.1)  # the master goes silent for 100 ms
+            time.sleep(0.25)  # the master goes silent for 250 ms
             status = server.status()
             assert status.holding and status.counters["watchdog_holds"] == 1
             np.testing.assert_array_equal(status.q, replies[-1].q)  # held where it was

@@ -15,9 +15,16 @@ The Jacobian's columns are ``[z_i x (p_tip - o_i); z_i]`` for a revolute joint a
 prismatic one, with ``z_i`` and ``o_i`` the joint's axis and origin in the base frame: linear velocity
 of the tip origin, then angular velocity, both in the base frame.
 
+Each equation has one implementation, an inlined function on scalars (:func:`sincos`, :func:`_turn`,
+:func:`_slide`, :func:`_then`, :func:`_lever`). Two walks use them: :func:`_chain`, one configuration
+at a time (the controller step and the IK inner loop call it from compiled code), and
+:func:`_chain_lanes`, a block of configurations advanced together joint by joint, so that every
+operation is a loop over the block that the compiler turns into SIMD instructions; the batch entry
+point runs blocks in parallel. ``math.sin`` and ``math.cos`` are library calls that the compiler
+cannot vectorise, which is why :func:`sincos` exists (see there).
+
 These functions are the single implementation of the equations; the :class:`~robustik.model.Robot`
-methods only validate and allocate. They are also meant to be called from other compiled code (the
-controller step and the batch IK), so they write into arrays the caller owns.
+methods only validate and allocate. They write into arrays the caller owns.
 """
 
 from __future__ import annotations
@@ -25,18 +32,139 @@ from __future__ import annotations
 import math
 
 import numba as nb
+import numpy as np
 
 from robustik.spatial import FloatArray
 
-__all__ = ["PRISMATIC", "REVOLUTE", "chain_batch", "chain_single"]
+__all__ = ["PRISMATIC", "REVOLUTE", "SINCOS_MAX", "chain_batch", "chain_single", "sincos"]
 
 REVOLUTE = 0
 PRISMATIC = 1
 
-
 # Reassociation and fused multiply-add let LLVM vectorise the 3 x 3 products (about 30% faster); the
 # no-NaN / no-inf assumptions are left out so that the finiteness check on q stays meaningful.
 _FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
+
+# --- sine and cosine -------------------------------------------------------------------------------
+# Reduction x = k pi/2 + r, |r| <= pi/4, with pi/2 split in three parts (Cody and Waite); the first
+# two parts have 33 significant bits each, so k * _PIO2_1 and k * _PIO2_2 are exact for |k| < 2**20,
+# and the three together carry pi/2 to about 120 bits (fdlibm's pio2_1, pio2_2, pio2_2t). The
+# polynomials are the minimax kernels of fdlibm (Sun Microsystems, 1993; __kernel_sin.c and
+# __kernel_cos.c), accurate to below one unit in the last place on |r| <= pi/4.
+SINCOS_MAX = 1.0e5
+"""Largest |x| for which :func:`sincos` uses its own reduction; beyond it falls back to ``math``."""
+_INV_PIO2 = 6.36619772367581382433e-01
+_PIO2_1 = 1.57079632673412561417e00
+_PIO2_2 = 6.07710050630396597660e-11
+_PIO2_3 = 2.02226624879595063154e-21
+_S1 = -1.66666666666666324348e-01
+_S2 = 8.33333333332248946124e-03
+_S3 = -1.98412698298579493134e-04
+_S4 = 2.75573137070700676789e-06
+_S5 = -2.50507602534068634195e-08
+_S6 = 1.58969099521155010221e-10
+_C1 = 4.16666666666666019037e-02
+_C2 = -1.38888888888741095749e-03
+_C3 = 2.48015872894767294178e-05
+_C4 = -2.75573143513906633035e-07
+_C5 = 2.08757232129817482790e-09
+_C6 = -1.13596475577881948265e-11
+
+
+@nb.njit(cache=True, fastmath={"contract"})
+def _sincos_reduced(x: float) -> tuple[float, float]:
+    """(sin x, cos x) for |x| <= SINCOS_MAX, branch-free so that a loop over it vectorises."""
+    k = math.floor(x * _INV_PIO2 + 0.5)
+    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
+    z = r * r
+    sr = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    cr = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    quadrant = np.int64(k)
+    odd = (quadrant & 1) != 0
+    s = cr if odd else sr
+    c = sr if odd else cr
+    s = -s if (quadrant & 2) != 0 else s
+    c = -c if ((quadrant + 1) & 2) != 0 else c
+    return s, c
+
+
+@nb.njit(cache=True)
+def sincos(x: float) -> tuple[float, float]:
+    """``(sin x, cos x)``, within two units in the last place of ``math.sin`` / ``math.cos``.
+
+    Written out (rather than calling ``math``) so that a loop over many angles compiles to SIMD
+    instructions: 4-8 angles per instruction instead of two library calls per angle. Arguments beyond
+    :data:`SINCOS_MAX` (many turns of a continuous joint) go to ``math``.
+    """
+    if abs(x) <= SINCOS_MAX:
+        return _sincos_reduced(x)
+    return math.sin(x), math.cos(x)
+
+
+# --- one joint -------------------------------------------------------------------------------------
+# A frame is a 12-tuple: the rotation row-major (r00, r01, r02, r10, ..., r22), then the origin.
+
+
+@nb.njit(cache=True, inline="always", fastmath=_FASTMATH)
+def _turn(F: tuple, c: float, s: float) -> tuple:  # type: ignore[type-arg]
+    """``F · Rz(q)`` with c = cos q, s = sin q: only the x and y columns change."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz = F
+    return (
+        c * r00 + s * r01, c * r01 - s * r00, r02,
+        c * r10 + s * r11, c * r11 - s * r10, r12,
+        c * r20 + s * r21, c * r21 - s * r20, r22,
+        px, py, pz,
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, inline="always", fastmath=_FASTMATH)
+def _slide(F: tuple, d: float) -> tuple:  # type: ignore[type-arg]
+    """``F · Tz(d)``: the origin moves along the z column."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz = F
+    return (r00, r01, r02, r10, r11, r12, r20, r21, r22, px + d * r02, py + d * r12, pz + d * r22)
+
+
+@nb.njit(cache=True, inline="always", fastmath=_FASTMATH)
+def _then(F: tuple, f: FloatArray) -> tuple:  # type: ignore[type-arg]
+    """``F · f`` with ``f`` a row of ``frames`` (a constant transform)."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz = F
+    return (
+        r00 * f[0] + r01 * f[3] + r02 * f[6],
+        r00 * f[1] + r01 * f[4] + r02 * f[7],
+        r00 * f[2] + r01 * f[5] + r02 * f[8],
+        r10 * f[0] + r11 * f[3] + r12 * f[6],
+        r10 * f[1] + r11 * f[4] + r12 * f[7],
+        r10 * f[2] + r11 * f[5] + r12 * f[8],
+        r20 * f[0] + r21 * f[3] + r22 * f[6],
+        r20 * f[1] + r21 * f[4] + r22 * f[7],
+        r20 * f[2] + r21 * f[5] + r22 * f[8],
+        px + r00 * f[9] + r01 * f[10] + r02 * f[11],
+        py + r10 * f[9] + r11 * f[10] + r12 * f[11],
+        pz + r20 * f[9] + r21 * f[10] + r22 * f[11],
+    )
+
+
+@nb.njit(cache=True, inline="always", fastmath=_FASTMATH)
+def _lever(zx: float, zy: float, zz: float, dx: float, dy: float, dz: float) -> tuple[float, float, float]:
+    """``z x d``: the linear velocity of the tip per unit rate of a revolute joint (d = tip - origin)."""
+    return zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
+
+
+@nb.njit(cache=True, inline="always")
+def _store_pose(F: tuple, T: FloatArray) -> None:  # type: ignore[type-arg]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz = F
+    T[0, 0], T[0, 1], T[0, 2], T[0, 3] = r00, r01, r02, px
+    T[1, 0], T[1, 1], T[1, 2], T[1, 3] = r10, r11, r12, py
+    T[2, 0], T[2, 1], T[2, 2], T[2, 3] = r20, r21, r22, pz
+    T[3, 0], T[3, 1], T[3, 2], T[3, 3] = 0.0, 0.0, 0.0, 1.0
+
+
+@nb.njit(cache=True, inline="always")
+def _frame_of(f: FloatArray) -> tuple:  # type: ignore[type-arg]
+    return (f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11])
+
+
+# --- one configuration -----------------------------------------------------------------------------
 
 
 @nb.njit(cache=True, inline="always", fastmath=_FASTMATH)
@@ -50,99 +178,32 @@ def _chain(frames: FloatArray, q: FloatArray, T: FloatArray, J: FloatArray, A: F
     n = frames.shape[0] - 1
     want_j = J.shape[1] == n
     want_a = A.shape[0] == n
-    # Current frame: rotation columns (x, y, z) as scalars, and the origin.
-    f = frames[0]
-    r00, r01, r02 = f[0], f[1], f[2]
-    r10, r11, r12 = f[3], f[4], f[5]
-    r20, r21, r22 = f[6], f[7], f[8]
-    px, py, pz = f[9], f[10], f[11]
+    F = _frame_of(frames[0])
     for i in range(n):
         qi = q[i]
         if not math.isfinite(qi):
             return 1
+        revolute = frames[i, 12] == REVOLUTE
         if want_j:
-            if frames[i, 12] == REVOLUTE:
-                J[3, i] = r02
-                J[4, i] = r12
-                J[5, i] = r22
-                # Joint origin kept in the linear rows until the tip is known.
-                J[0, i] = px
-                J[1, i] = py
-                J[2, i] = pz
-            else:
-                J[0, i] = r02
-                J[1, i] = r12
-                J[2, i] = r22
-                J[3, i] = 0.0
-                J[4, i] = 0.0
-                J[5, i] = 0.0
+            # A revolute joint's origin waits in the linear rows until the tip is known.
+            J[0, i], J[1, i], J[2, i] = (F[9], F[10], F[11]) if revolute else (F[2], F[5], F[8])
+            J[3, i], J[4, i], J[5, i] = (F[2], F[5], F[8]) if revolute else (0.0, 0.0, 0.0)
         if want_a:
-            A[i, 0] = px
-            A[i, 1] = py
-            A[i, 2] = pz
-            A[i, 3] = r02
-            A[i, 4] = r12
-            A[i, 5] = r22
-        if frames[i, 12] == REVOLUTE:
-            c = math.cos(qi)
-            s = math.sin(qi)
-            # R <- R Rz(q): only the x and y columns change.
-            t0 = c * r00 + s * r01
-            r01 = c * r01 - s * r00
-            r00 = t0
-            t1 = c * r10 + s * r11
-            r11 = c * r11 - s * r10
-            r10 = t1
-            t2 = c * r20 + s * r21
-            r21 = c * r21 - s * r20
-            r20 = t2
+            A[i, 0], A[i, 1], A[i, 2] = F[9], F[10], F[11]
+            A[i, 3], A[i, 4], A[i, 5] = F[2], F[5], F[8]
+        if revolute:
+            s, c = sincos(qi)
+            F = _turn(F, c, s)
         else:
-            px += qi * r02
-            py += qi * r12
-            pz += qi * r22
-        # Frame <- Frame F_{i+1}
-        f = frames[i + 1]
-        px += r00 * f[9] + r01 * f[10] + r02 * f[11]
-        py += r10 * f[9] + r11 * f[10] + r12 * f[11]
-        pz += r20 * f[9] + r21 * f[10] + r22 * f[11]
-        a00 = r00 * f[0] + r01 * f[3] + r02 * f[6]
-        a01 = r00 * f[1] + r01 * f[4] + r02 * f[7]
-        a02 = r00 * f[2] + r01 * f[5] + r02 * f[8]
-        a10 = r10 * f[0] + r11 * f[3] + r12 * f[6]
-        a11 = r10 * f[1] + r11 * f[4] + r12 * f[7]
-        a12 = r10 * f[2] + r11 * f[5] + r12 * f[8]
-        a20 = r20 * f[0] + r21 * f[3] + r22 * f[6]
-        a21 = r20 * f[1] + r21 * f[4] + r22 * f[7]
-        a22 = r20 * f[2] + r21 * f[5] + r22 * f[8]
-        r00, r01, r02 = a00, a01, a02
-        r10, r11, r12 = a10, a11, a12
-        r20, r21, r22 = a20, a21, a22
-    T[0, 0] = r00
-    T[0, 1] = r01
-    T[0, 2] = r02
-    T[0, 3] = px
-    T[1, 0] = r10
-    T[1, 1] = r11
-    T[1, 2] = r12
-    T[1, 3] = py
-    T[2, 0] = r20
-    T[2, 1] = r21
-    T[2, 2] = r22
-    T[2, 3] = pz
-    T[3, 0] = 0.0
-    T[3, 1] = 0.0
-    T[3, 2] = 0.0
-    T[3, 3] = 1.0
+            F = _slide(F, qi)
+        F = _then(F, frames[i + 1])
+    _store_pose(F, T)
     if want_j:
         for i in range(n):
             if frames[i, 12] == REVOLUTE:
-                zx, zy, zz = J[3, i], J[4, i], J[5, i]
-                dx = px - J[0, i]
-                dy = py - J[1, i]
-                dz = pz - J[2, i]
-                J[0, i] = zy * dz - zz * dy
-                J[1, i] = zz * dx - zx * dz
-                J[2, i] = zx * dy - zy * dx
+                J[0, i], J[1, i], J[2, i] = _lever(
+                    J[3, i], J[4, i], J[5, i], F[9] - J[0, i], F[10] - J[1, i], F[11] - J[2, i]
+                )
     return 0
 
 
@@ -152,17 +213,99 @@ def chain_single(frames: FloatArray, q: FloatArray, T: FloatArray, J: FloatArray
     return _chain(frames, q, T, J, A)
 
 
+# --- a block of configurations ---------------------------------------------------------------------
+
+LANES = 32
+"""Configurations advanced together by :func:`_chain_lanes` (a multiple of the widest SIMD width)."""
+
+
+@nb.njit(cache=True, inline="always")
+def _lane(S: FloatArray, b: int) -> tuple:  # type: ignore[type-arg]
+    return (S[0, b], S[1, b], S[2, b], S[3, b], S[4, b], S[5, b], S[6, b], S[7, b], S[8, b], S[9, b],
+            S[10, b], S[11, b])  # fmt: skip
+
+
+@nb.njit(cache=True, inline="always")
+def _set_lane(S: FloatArray, b: int, F: tuple) -> None:  # type: ignore[type-arg]
+    (S[0, b], S[1, b], S[2, b], S[3, b], S[4, b], S[5, b], S[6, b], S[7, b], S[8, b], S[9, b], S[10, b],
+     S[11, b]) = F  # fmt: skip
+
+
+@nb.njit(cache=True, inline="always", fastmath=_FASTMATH)
+def _chain_lanes(
+    frames: FloatArray, Q: FloatArray, b0: int, m: int, T: FloatArray, J: FloatArray, A: FloatArray,
+    S: FloatArray,
+) -> None:  # fmt: skip
+    """Configurations ``Q[b0 : b0 + m]`` (m <= LANES) walked together: the batch form of :func:`_chain`.
+
+    ``S`` (12 + 2 + 6 n, LANES) is scratch: the current frame of every lane, then cos and sin of the
+    joint, then each joint's origin and axis. ``J`` and ``A`` as in :func:`chain_batch`. ``Q`` must
+    be finite.
+    """
+    n = frames.shape[0] - 1
+    want_j = J.shape[2] == n
+    want_a = A.shape[1] == n
+    F0 = _frame_of(frames[0])
+    for b in range(m):
+        _set_lane(S, b, F0)
+    for i in range(n):
+        o = 14 + 6 * i
+        for k in range(3):
+            for b in range(m):
+                S[o + k, b] = S[9 + k, b]
+                S[o + 3 + k, b] = S[3 * k + 2, b]
+        f = frames[i + 1]
+        if frames[i, 12] == REVOLUTE:
+            big = 0.0
+            for b in range(m):
+                big = max(big, abs(Q[b0 + b, i]))
+            if big <= SINCOS_MAX:
+                for b in range(m):
+                    S[13, b], S[12, b] = _sincos_reduced(Q[b0 + b, i])
+            else:
+                for b in range(m):
+                    S[13, b], S[12, b] = sincos(Q[b0 + b, i])
+            for b in range(m):
+                _set_lane(S, b, _then(_turn(_lane(S, b), S[12, b], S[13, b]), f))
+        else:
+            for b in range(m):
+                _set_lane(S, b, _then(_slide(_lane(S, b), Q[b0 + b, i]), f))
+    for b in range(m):
+        _store_pose(_lane(S, b), T[b0 + b])
+    if want_a:
+        for b in range(m):
+            Ab = A[b0 + b]
+            for i in range(n):
+                for k in range(6):
+                    Ab[i, k] = S[14 + 6 * i + k, b]
+    if want_j:
+        for i in range(n):
+            o = 14 + 6 * i
+            if frames[i, 12] == REVOLUTE:
+                for b in range(m):
+                    Jb = J[b0 + b]
+                    Jb[0, i], Jb[1, i], Jb[2, i] = _lever(
+                        S[o + 3, b], S[o + 4, b], S[o + 5, b],
+                        S[9, b] - S[o, b], S[10, b] - S[o + 1, b], S[11, b] - S[o + 2, b],
+                    )  # fmt: skip
+                    Jb[3, i], Jb[4, i], Jb[5, i] = S[o + 3, b], S[o + 4, b], S[o + 5, b]
+            else:
+                for b in range(m):
+                    Jb = J[b0 + b]
+                    Jb[0, i], Jb[1, i], Jb[2, i] = S[o + 3, b], S[o + 4, b], S[o + 5, b]
+                    Jb[3, i], Jb[4, i], Jb[5, i] = 0.0, 0.0, 0.0
+
+
 @nb.njit(cache=True, parallel=True, fastmath=_FASTMATH)
 def chain_batch(frames: FloatArray, Q: FloatArray, T: FloatArray, J: FloatArray, A: FloatArray) -> None:
     """A batch: ``Q`` (N, n), ``T`` (N, 4, 4), ``J`` (N, 6, n) and ``A`` (N, n, 6).
 
     Pass ``J`` of shape (1, 6, 0) or ``A`` of shape (1, 0, 6) to skip them. ``Q`` must be finite (the
-    caller checks it in one vectorised call).
+    caller checks it in one vectorised call). Blocks of :data:`LANES` configurations run in parallel.
     """
     n = frames.shape[0] - 1
-    want_j = J.shape[2] == n
-    want_a = A.shape[1] == n
-    for b in nb.prange(Q.shape[0]):
-        Jb = J[b] if want_j else J[0]
-        Ab = A[b] if want_a else A[0]
-        _chain(frames, Q[b], T[b], Jb, Ab)
+    N = Q.shape[0]
+    for blk in nb.prange((N + LANES - 1) // LANES):
+        S = np.empty((14 + 6 * n, LANES))
+        b0 = blk * LANES
+        _chain_lanes(frames, Q, b0, min(LANES, N - b0), T, J, A, S)
