@@ -71,6 +71,9 @@ _C5 = 2.08757232129817482790e-09
 _C6 = -1.13596475577881948265e-11
 
 
+# Not inline="always": numba's own inlining would compile this body with the caller's fast-math flags,
+# and reassociation would fold the three-part reduction back into one product (errors of 1e-12 at
+# 1e5 rad, measured). LLVM still inlines it into the callers' loops, keeping these flags.
 @nb.njit(cache=True, fastmath={"contract"})
 def _sincos_reduced(x: float) -> tuple[float, float]:
     """(sin x, cos x) for |x| <= SINCOS_MAX, branch-free so that a loop over it vectorises."""
