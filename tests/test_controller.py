@@ -371,3 +371,45 @@ def test_undamped_at_exact_singularity_stays_finite():
     ctrl.reset(q0)
     q = ctrl.step(robot.fk(q0 + np.radians([0, 0, 0, 5, 1, 0])))
     assert np.all(np.isfinite(q)) and robot.within_limits(q)
+
+
+@pytest.mark.parametrize("offset", ["position", "rotation"])
+@pytest.mark.parametrize("name", sorted(NOMINAL))
+def test_correction_comes_to_rest_with_bounded_deceleration(name, offset):
+    # A command held 6 cm (or 0.4 rad) from the arm: the correction runs at the bounds and the
+    # budget, then brakes. With braking every joint slows at most about max_speed / brake_time
+    # (twice that in the last cycle, which makes a remaining motion below 2 a dt^2 at once); without
+    # it the joints stop from their correction speed within a cycle.
+    robot = robots.get(name)
+    q0 = NOMINAL[name]
+    T0 = robot.fk(q0)
+    target = T0.copy()
+    if offset == "position":
+        target[:3, 3] += (-0.06, 0.02, -0.01)  # inwards, away from the stretched arm
+    else:
+        target[:3, :3] = T0[:3, :3] @ so3_exp(np.array([0.0, 0.4, 0.1]))
+    peaks = {}
+    for brake_time in (0.1, None):
+        ctrl = Controller(robot, correction_brake_time=brake_time)
+        ctrl.reset(q0)
+        ctrl.step(T0)  # at rest on the spot: the held command is then all correction
+        qs = [ctrl.q]
+        for _ in range(300):
+            qs.append(ctrl.step(target))
+        v = np.diff(np.array(qs), axis=0) / ctrl.dt
+        a = np.diff(v, axis=0) / ctrl.dt
+        # The first step is the command's jump (fed forward, speed-scaled); the correction follows.
+        fastest = 2 + int(np.argmax(np.max(np.abs(v[2:]) / ctrl.max_speed, axis=1)))
+        decel = -a[fastest:] * np.sign(v[fastest:-1])  # > 0 where a joint slows
+        peaks[brake_time] = float(np.max(decel / ctrl.max_speed))  # [1/s]
+        np.testing.assert_allclose(robot.fk(qs[-1]), target, atol=1e-9)  # the error is gone
+        assert np.max(np.abs(v[-20:])) < 1e-9  # and the arm at rest
+    assert peaks[0.1] <= 2.0 / 0.1 * 1.05  # measured 15.3-20.0 / s
+    assert peaks[None] > 3 * peaks[0.1]  # measured 103-234 / s
+
+
+def test_correction_brake_time_is_validated():
+    robot = robots.puma560()
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(InvalidParameter, match="correction_brake_time"):
+            Controller(robot, correction_brake_time=bad)

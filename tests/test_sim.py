@@ -3,8 +3,8 @@
 Each behaviour test runs the scenario that shows it (the full script: a few seconds of commands at
 300 Hz, about 0.1 s of compute) and asserts the claim. The paper's method meets every claim with
 the library's defaults; where a default goes beyond the paper's literal text (the direction-aware
-singular weights, the limit damping, the controller's correction budget), a test also runs the
-literal variant and shows the failure the extension removes.
+singular weights, the limit damping, the controller's correction budget and its braking), a test
+also runs the literal variant and shows the failure the extension removes.
 """
 
 from __future__ import annotations
@@ -239,9 +239,11 @@ def test_wrist_paper_requests_stay_below_the_speed_limits(name):
     assert paper.speed_ratio_requested <= 0.9 + 1e-9
     # ... and the joints' own limit is not what holds them: the safety layer never had to scale.
     assert paper.speed_limited_fraction == 0.0
-    # Without the budget (the correction at the task-step bound) the same scheme asks for several
-    # times the limits there: about 2 rad/s / sin(10 degrees) on the wrist rolls.
-    unbudgeted = compute_metrics(run_scenario(_robot(name), Paper, run.scenario, correction_budget=None))
+    # Without the budget and the braking (the correction at the task-step bound) the same scheme asks
+    # for several times the limits there: about 2 rad/s / sin(10 degrees) on the wrist rolls.
+    unbudgeted = compute_metrics(
+        run_scenario(_robot(name), Paper, run.scenario, correction_budget=None, correction_brake_time=None)
+    )
     assert unbudgeted.speed_ratio_requested > 2.0
 
 
@@ -250,6 +252,20 @@ def test_wrist_error_returns_to_zero_after_the_region(name):
     run, _ = _run(name, "wrist", Paper)
     after = run.scenario.phase_mask("after")
     assert np.max(run.pos_error[after][-30:]) < EXACT_TOL and np.max(run.rot_error[after][-30:]) < EXACT_TOL
+
+
+@pytest.mark.parametrize("scenario", ["wrist", "unreachable"])
+@pytest.mark.parametrize("name", ROBOTS)
+def test_braking_smooths_the_end_of_a_correction(name, scenario):
+    # Leaving the wrist region, and coming back within reach, the error built up is corrected at up
+    # to the budget's speed; without braking the joints stop from that speed within a cycle, the
+    # largest accelerations of the run (Puma 560 314 and 301 rad/s^2, UR5 610 and 710). Braked:
+    # 40 and 102, 69 and 173; the error still returns to zero.
+    run, paper = _run(name, scenario, Paper)
+    unbraked = compute_metrics(run_scenario(_robot(name), Paper, run.scenario, correction_brake_time=None))
+    assert paper.peak_accel_max < 0.5 * unbraked.peak_accel_max
+    assert paper.final_pos_error < EXACT_TOL and paper.final_rot_error < EXACT_TOL
+    assert paper.reachable_pos_max < unbraked.reachable_pos_max + 0.002  # at most 2 mm more error
 
 
 @pytest.mark.parametrize("name", ROBOTS)

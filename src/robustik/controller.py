@@ -20,7 +20,10 @@ One step (:meth:`Controller.step`):
    budget, or within what the motion alone asks where that is more. An error built up where the
    arm could not follow (inside a singularity region, at a limit, out of reach) is then corrected
    as fast as the joints' speed allows, not at the task-step bound, which near a singularity costs
-   rates of that bound over the smallest singular value;
+   rates of that bound over the smallest singular value. The correction is also braked
+   (``correction_brake_time``): as the error runs out, its joint steps follow the profile of a
+   deceleration of ``max_speed / brake_time`` that comes to rest exactly when the error is gone,
+   instead of stopping from the budget's speed in one cycle;
 7. safety, always: ``dq*`` is scaled uniformly (its direction kept) so that no joint exceeds its speed
    limit, and ``q + dq`` is clipped into ``[lower, upper]``; NaN never leaves the controller;
 8. optionally (``refine``) a few more Newton steps inside the same cycle when the solution is exact
@@ -175,18 +178,18 @@ def _bounded(e: FloatArray, dx: FloatArray, max_pos: float, max_rot: float) -> b
 
 
 @nb.njit(cache=True)
-def _motion_into(Tt: FloatArray, cmd: FloatArray, f: FloatArray, max_pos: float, max_rot: float) -> None:
+def _motion_into(Tt: FloatArray, cmd: FloatArray, f: FloatArray, max_pos: float, max_rot: float) -> bool:
     """The command's motion over the cycle, ``f = [p*_k - p*_{k-1}; log(R*_k R*_{k-1}^T)]``, bounded.
 
     Written into ``f`` as f' (the bounds as for the task step); zero on the first step after a reset
-    (``cmd`` holds no previous command).
+    (``cmd`` holds no previous command). Returns whether the bounds shortened it.
     """
     if cmd[4, 0] != 0.0:
         pose_error_into(Tt, cmd, f)
-        _bounded(f, f, max_pos, max_rot)
-    else:
-        for i in range(6):
-            f[i] = 0.0
+        return _bounded(f, f, max_pos, max_rot)
+    for i in range(6):
+        f[i] = 0.0
+    return False
 
 
 @nb.njit(cache=True, inline="always")
@@ -202,30 +205,33 @@ def _task_step(
 ) -> bool:
     """The task step ``dx``: the pose error, or the command's motion plus the remaining error, bounded.
 
-    ``e`` (written) is the full pose error. When its position and rotation parts are within the
-    bounds (``max_linear_speed * dt``, ``max_angular_speed * dt``), ``dx = e`` exactly (the common
-    case: nothing else is computed). Otherwise ``f`` receives f', the command's own motion over the
-    cycle bounded (``out[3]`` = 1 says so), and ``dx = f' + r'`` with r' the remaining error
-    ``e - f'`` bounded: the operator's motion is not held back by an error left from before (a far
-    command, or one the arm could not follow near a singularity or a limit). Returns whether the
-    step was shortened.
+    ``e`` (written) is the full pose error. When the previous step left no error (``cmd[4, 1]`` is
+    0: it was exact, nothing shortened, scaled or clipped) and the error's position and rotation
+    parts are within the bounds (``max_linear_speed * dt``, ``max_angular_speed * dt``), ``dx = e``
+    exactly (the common case: nothing else is computed). Otherwise ``f`` receives f', the command's
+    own motion over the cycle bounded (``out[3]`` = 1 says so), and ``dx = f' + r'`` with r' the
+    remaining error ``e - f'`` bounded: the operator's motion is not held back by an error left from
+    before (a far command, or one the arm could not follow near a singularity or a limit), and the
+    correction of that error is split off for the budget and the braking (:func:`_budget`).
+    Returns whether the step was shortened.
     """
     pose_error_into(Tt, T, e)
     out[3] = 0.0
     p2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
     r2 = e[3] * e[3] + e[4] * e[4] + e[5] * e[5]
-    if p2 <= bounds[0] * bounds[0] and r2 <= bounds[1] * bounds[1]:
+    if cmd[4, 1] == 0.0 and p2 <= bounds[0] * bounds[0] and r2 <= bounds[1] * bounds[1]:
         for i in range(6):
             dx[i] = e[i]
         return False
-    _motion_into(Tt, cmd, f, bounds[0], bounds[1])
+    shortened = _motion_into(Tt, cmd, f, bounds[0], bounds[1])
     out[3] = 1.0
     for i in range(6):
         dx[i] = e[i] - f[i]  # r, from the bounded f' (the part of f beyond the bound counts as error)
-    _bounded(dx, dx, bounds[0], bounds[1])
+    if _bounded(dx, dx, bounds[0], bounds[1]):
+        shortened = True
     for i in range(6):
         dx[i] += f[i]
-    return True
+    return shortened
 
 
 @nb.njit(cache=True)
@@ -241,10 +247,10 @@ def _budget(
 
     ``dq_req`` solves ``dx`` and ``dq_f`` the command's motion f' alone; the correction's share
     ``dq_req - dq_f`` is scaled by the largest s in [0, 1] for which every joint's request stays
-    within ``max(budget * max_step, |dq_f|)``: the correction may use the speed the command's motion
-    leaves below the budget, and never makes a joint faster than the motion alone where that already
-    exceeds it. The solution is linear in dx, so ``dx`` becomes ``f' + s (dx - f')``. Both are
-    updated; returns whether s < 1.
+    within ``max(budget * max_step, |dq_f|)`` (no budget when ``budget`` is 0): the correction may
+    use the speed the command's motion leaves below the budget, and never makes a joint faster than
+    the motion alone where that already exceeds it. The solution is linear in dx, so ``dx`` becomes
+    ``f' + s (dx - f')``. Both are updated; returns whether s < 1.
     """
     n = dq_req.shape[0]
     s = 1.0
@@ -253,11 +259,12 @@ def _budget(
         a = dq_f[i]
         b = dq_req[i] - a
         share = max(share, abs(b) / max_step[i])
-        lim = max(budget * max_step[i], abs(a))
-        if b > 0.0 and a + b > lim:
-            s = min(s, (lim - a) / b)
-        elif b < 0.0 and a + b < -lim:
-            s = min(s, (lim + a) / -b)
+        if budget > 0.0:
+            lim = max(budget * max_step[i], abs(a))
+            if b > 0.0 and a + b > lim:
+                s = min(s, (lim - a) / b)
+            elif b < 0.0 and a + b < -lim:
+                s = min(s, (lim + a) / -b)
     # A share at rounding level (the residual of an exact step) is left alone.
     if s >= 1.0 or share <= _NEGLIGIBLE_SHARE:
         return False
@@ -270,9 +277,60 @@ def _budget(
 
 
 @nb.njit(cache=True)
+def _brake(
+    e: FloatArray,
+    dx: FloatArray,
+    f: FloatArray,
+    dq_req: FloatArray,
+    dq_f: FloatArray,
+    wx: FloatArray,
+    max_step: FloatArray,
+    brake: float,
+) -> bool:
+    """Brake the correction so that the joints come to rest smoothly as the error is gone.
+
+    The step's correction ``r' = dx - f'`` moves the joints by ``c = dq_req - dq_f``. The whole
+    remaining error ``e - f'`` is ``rho`` >= 1 times as long (task-weighted lengths), so joint i has
+    about ``rho |c_i|`` left to go. The correction is scaled by the largest s in [0, 1] for which
+    every joint's step stays within ``sqrt(brake * max_step * rho |c_i|)``: the step of a joint that
+    decelerates at ``max_speed / brake_time`` (``brake = 2 dt / brake_time``) and comes to rest
+    exactly as the error is gone, instead of stopping from full speed in one cycle. Far from the end
+    the profile allows more than the bounds and does nothing; a joint motion below
+    ``brake * max_step`` is made in one step, and a joint the correction hardly moves is not braked.
+    ``dq_req`` and ``dx`` are updated; returns whether s < 1.
+
+    The estimate of what is left is one figure for the whole correction: where its position and
+    rotation parts end at different times, the one that ends first is braked less than it should be.
+    """
+    whole = 0.0
+    step = 0.0
+    for i in range(6):
+        whole += (wx[i] * (e[i] - f[i])) ** 2
+        step += (wx[i] * (dx[i] - f[i])) ** 2
+    if step == 0.0:
+        return False
+    rho = max(1.0, math.sqrt(whole / step))
+    s = 1.0
+    for i in range(dq_req.shape[0]):
+        c = abs(dq_req[i] - dq_f[i])
+        if c > 0.0:
+            cap = math.sqrt(brake * max_step[i] * rho * c)
+            if c > cap:
+                s = min(s, cap / c)
+    if s >= 1.0:
+        return False
+    for i in range(dq_req.shape[0]):
+        dq_req[i] = dq_f[i] + s * (dq_req[i] - dq_f[i])
+    for i in range(6):
+        dx[i] = f[i] + s * (dx[i] - f[i])
+    return True
+
+
+@nb.njit(cache=True)
 def _budget_into(
     Tt: FloatArray,
     cmd: FloatArray,
+    e: FloatArray,
     dx: FloatArray,
     f: FloatArray,
     dq_f: FloatArray,
@@ -283,11 +341,12 @@ def _budget_into(
     dq_req: FloatArray,
     max_step: FloatArray,
     work: FloatArray,
+    brake: float,
 ) -> bool:
-    """The correction budget, called when a request exceeds it; returns whether it scaled the step.
+    """The correction's braking (:func:`_brake`) and budget (:func:`_budget`); whether they scaled it.
 
-    Splits off the command's motion f' (into ``f`` unless the task step already did), solves for it
-    alone (into ``dq_f``) and scales the correction's share (:func:`_budget`).
+    Splits off the command's motion f' (into ``f`` unless the task step already did) and solves for
+    it alone (into ``dq_f``).
     """
     if out[3] == 0.0:
         _motion_into(Tt, cmd, f, bounds[0], bounds[1])
@@ -300,7 +359,8 @@ def _budget_into(
     else:
         for i in range(dq_f.shape[0]):
             dq_f[i] = 0.0
-    return _budget(dq_req, dq_f, dx, f, max_step, bounds[3])
+    braked = brake > 0.0 and _brake(e, dx, f, dq_req, dq_f, wx, max_step, brake)
+    return _budget(dq_req, dq_f, dx, f, max_step, bounds[3]) or braked
 
 
 @nb.njit(cache=True)
@@ -338,7 +398,7 @@ def _reference_into(T: FloatArray, dx: FloatArray, Tr: FloatArray) -> None:
 
 def workspace_size(n: int) -> int:
     """Length of the controller's scratch buffer for n joints (see :func:`_views`)."""
-    return 16 + 6 * n + 6 * n + 18 + n + 8 + 3 * n + 3 * n + 6 + 16 + 20 + wdls_work_size(6, n)
+    return 16 + 6 * n + 6 * n + 18 + n + 9 + 3 * n + 3 * n + 6 + 16 + 20 + wdls_work_size(6, n)
 
 
 @nb.njit(cache=True, inline="always")
@@ -346,11 +406,13 @@ def _views(ws: FloatArray, n: int):  # type: ignore[no-untyped-def]
     """Views into the scratch buffer: one array argument instead of a dozen keeps the call cheap.
 
     Returns T (4, 4), J (6, n), A (n, 6), e (6,), dx (6,), e2 (6,), extra (n,), out (4,): damping
-    used / refinements done / flags / whether e2 holds the command's motion, bounds (4,): max
-    position step, max rotation step, refinements allowed, correction budget (0: none), limits
-    (3, n): lower, upper, max joint step, nxt (3, n): the new q, dq and requested dq before they are
-    committed, wx (6,), Tr (4, 4): the cycle's intermediate reference pose, cmd (5, 4): the previous
-    command (rows 0-3) and a 1 in ``cmd[4, 0]`` once there is one, work (the solver's).
+    used / refinements done / flags / whether e2 holds the command's motion, bounds (5,): max
+    position step, max rotation step, refinements allowed, correction budget (0: none), braking
+    2 dt / brake_time (0: none), limits (3, n): lower, upper, max joint step, nxt (3, n): the new q,
+    dq and requested dq before they are committed, wx (6,), Tr (4, 4):
+    the cycle's intermediate reference pose, cmd (5, 4): the previous command (rows 0-3), a 1 in
+    ``cmd[4, 0]`` once there is one and in ``cmd[4, 1]`` when that step left an error to correct,
+    work (the solver's).
 
     ``cmd`` is the one piece of state in the buffer: it is written only when a step commits (with q)
     and cleared by a reset, so a rejected command leaves it as it was.
@@ -369,8 +431,8 @@ def _views(ws: FloatArray, n: int):  # type: ignore[no-untyped-def]
     extra = ws[o : o + n]
     o += n
     out = ws[o : o + 4]
-    bounds = ws[o + 4 : o + 8]
-    o += 8
+    bounds = ws[o + 4 : o + 9]
+    o += 9
     limits = ws[o : o + 3 * n].reshape((3, n))
     o += 3 * n
     nxt = ws[o : o + 3 * n].reshape((3, n))
@@ -462,6 +524,7 @@ def _finish_into(
     T: FloatArray,
     J: FloatArray,
     A: FloatArray,
+    e: FloatArray,
     dx: FloatArray,
     e2: FloatArray,
     extra: FloatArray,
@@ -473,7 +536,7 @@ def _finish_into(
     Tr: FloatArray,
     work: FloatArray,
 ) -> int:
-    """Solve, budget the correction, guard, (when exact) refine, and commit; returns the step's flags.
+    """Solve, budget and brake the correction, guard, (when exact) refine, and commit; returns the flags.
 
     ``state`` (3, n) holds q, the applied step dq and the requested step, and ``cmd`` (5, 4) the
     previous command (rows 0-3) and a 1 in ``cmd[4, 0]`` once it holds one; both are overwritten
@@ -494,12 +557,16 @@ def _finish_into(
             dq_req[i] = math.nan  # the guard turns this into a hold
     out[0] = work[work.shape[0] - 1] if code >= 0 else damping
     budget = bounds[3]
-    if code >= 0 and budget > 0.0:
-        over = False
+    # Braking acts while an error left from before is being corrected (the task step split it off).
+    brake = bounds[4] if out[3] != 0.0 else 0.0
+    if code >= 0 and (budget > 0.0 or brake > 0.0):
+        over = brake > 0.0
         for i in range(n):
-            if abs(dq_req[i]) > budget * max_step[i]:
+            if budget > 0.0 and abs(dq_req[i]) > budget * max_step[i]:
                 over = True
-        if over and _budget_into(Tt, cmd, dx, e2, extra, out, bounds, wx, wq, dq_req, max_step, work):
+        if over and _budget_into(
+            Tt, cmd, e, dx, e2, extra, out, bounds, wx, wq, dq_req, max_step, work, brake
+        ):
             flags |= TASK_BOUNDED
     if code == 1:
         flags |= SOLVER_FLOOR
@@ -556,6 +623,13 @@ def _finish_into(
         cmd[i, 2] = Tt[i, 2]
         cmd[i, 3] = Tt[i, 3]
     cmd[4, 0] = 1.0  # (row 3 of a checked command is 0 0 0 1 and is never read)
+    # Whether this step left an error for the next to correct: anything but an exact, unshortened,
+    # unscaled, unclipped step (refined or not, its residual is at most the linearisation error).
+    clean = damping == 0.0 and flags == 0
+    for i in range(n):
+        if wq[i] != 1.0:
+            clean = False
+    cmd[4, 1] = 0.0 if clean else 1.0
     return flags
 
 
@@ -571,9 +645,9 @@ def _finish(
     frames: FloatArray, ws: FloatArray, state: FloatArray, Tt: FloatArray, wq: FloatArray, damping: float
 ) -> int:
     """:func:`_finish_into` on the scratch buffer (for the path that runs a scheme in Python)."""
-    T, J, A, _, dx, e2, extra, out, bounds, limits, nxt, wx, Tr, cmd, work = _views(ws, state.shape[1])
+    T, J, A, e, dx, e2, extra, out, bounds, limits, nxt, wx, Tr, cmd, work = _views(ws, state.shape[1])
     return _finish_into(
-        frames, state, cmd, Tt, wq, damping, T, J, A, dx, e2, extra, out, bounds, limits, nxt, wx, Tr, work
+        frames, state, cmd, Tt, wq, damping, T, J, A, e, dx, e2, extra, out, bounds, limits, nxt, wx, Tr, work
     )
 
 
@@ -602,7 +676,7 @@ def _paper_cycle(
     )
     wq = joint_state[3]
     return _finish_into(
-        frames, state, cmd, Tt, wq, damping, T, J, A, dx, e2, extra, out, bounds, limits, nxt, wx, Tr, work
+        frames, state, cmd, Tt, wq, damping, T, J, A, e, dx, e2, extra, out, bounds, limits, nxt, wx, Tr, work
     )
 
 
@@ -643,10 +717,21 @@ class Controller:
             2 / sin(10 deg) = 12 rad/s. A smaller budget corrects errors more slowly: the mean
             wander error over eight scripts is 10.4 mm at 0.9 (10.3 mm without a budget), 12.2 mm
             at 0.8, 9.2 mm at 1.0 (Puma 560).
+        correction_brake_time: The time in which the braking of a correction may bring a joint from
+            its speed limit to rest [s] (a deceleration of ``max_speed / correction_brake_time``),
+            or ``None`` for none (the correction then stops within a cycle when the error is gone,
+            the largest joint accelerations of a run). Default 0.1 s; measured peak joint
+            accelerations with it / without it (Puma 560, the demo's scenarios): wrist pass 40 /
+            314 rad/s^2, unreachable command 102 / 301, joint limit 45 / 78, wander 73 / 316; UR5
+            wrist 69 / 610, unreachable 173 / 710. The price: corrections end about 0.04 s later
+            (recovery from the unreachable command 0.60 vs 0.56 s) and small errors inside a
+            singularity region are corrected a little more slowly (largest elbow-pass error 1.5
+            vs 0.6 mm). Only the correction is braked; the command's own motion never is.
         refine: Extra Newton steps per cycle while the solution is exact (0: the paper's one solve).
 
     Raises:
-        InvalidParameter: a rate, speed or bound that is not finite and > 0, or ``refine < 0``.
+        InvalidParameter: a rate, speed, bound or brake time that is not finite and > 0, or
+            ``refine < 0``.
     """
 
     def __init__(
@@ -659,6 +744,7 @@ class Controller:
         max_linear_speed: float = 1.0,  # [m/s]
         max_angular_speed: float = 2.0,  # [rad/s]
         correction_budget: float | None = 0.9,
+        correction_brake_time: float | None = 0.1,  # [s]
         refine: int = 2,
     ) -> None:
         for name, value in (
@@ -672,6 +758,12 @@ class Controller:
             raise InvalidParameter(f"correction_budget must be in (0, 1] or None, got {correction_budget}")
         if int(refine) != refine or refine < 0:
             raise InvalidParameter(f"refine must be an integer >= 0, got {refine}")
+        if correction_brake_time is not None and not (
+            math.isfinite(correction_brake_time) and correction_brake_time > 0
+        ):
+            raise InvalidParameter(
+                f"correction_brake_time must be finite and > 0, or None, got {correction_brake_time}"
+            )
         self.robot = robot
         self.scheme: Scheme = _default_scheme(robot) if scheme is None else scheme
         if self.scheme.robot is not robot and self.scheme.robot.n != robot.n:
@@ -705,8 +797,10 @@ class Controller:
             max_angular_speed * self.dt,
             refine,
             0.0 if correction_budget is None else correction_budget,
+            0.0 if correction_brake_time is None else 2.0 * self.dt / correction_brake_time,
         )
         self.correction_budget = correction_budget
+        self.correction_brake_time = correction_brake_time
         views[9][:] = (robot.lower, robot.upper, speed * self.dt)
         views[11][:] = wx
         # State: q, the applied step and the requested step (rows), written only by a committed step

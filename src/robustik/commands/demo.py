@@ -77,7 +77,8 @@ def _variants(robot: Any) -> list[tuple[str, Any, dict[str, Any]]]:
 
     Each takes back one default that goes beyond the paper's literal text (see docs/method.md): the
     direction-aware weights of (23), the separate damping at joint limits, the controller's
-    correction budget; the last is all of them at once, with the previous 10-degree elbow regions.
+    correction budget and its braking; the last is all of them at once, with the previous 10-degree
+    elbow regions.
     Returns ``(label, scheme, controller options)``.
     """
     from robustik.robots.singularities import BUILTIN_REGIONS
@@ -91,7 +92,12 @@ def _variants(robot: Any) -> list[tuple[str, Any, dict[str, Any]]]:
         ("Paper (23) as printed (directional_weights=False)", Paper(robot, directional_weights=False), {}),
         ("Paper one alpha_0 (limit_damping_max=0.02)", Paper(robot, limit_damping_max=0.02), {}),
         ("Paper no correction budget (correction_budget=None)", Paper(robot), {"correction_budget": None}),
-        ("Paper as printed (all three; 10-degree elbow regions)", as_printed, {"correction_budget": None}),
+        ("Paper no braking (correction_brake_time=None)", Paper(robot), {"correction_brake_time": None}),
+        (
+            "Paper as printed (all four; 10-degree elbow regions)",
+            as_printed,
+            {"correction_budget": None, "correction_brake_time": None},
+        ),
     ]
 
 

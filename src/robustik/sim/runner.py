@@ -110,7 +110,7 @@ def run_scenario(
     robot: Robot,
     scheme: Scheme | type | None,
     scenario: Scenario,
-    **controller_options: float,
+    **controller_options: float | None,
 ) -> Run:
     """Run a scenario in closed loop and record every step.
 
@@ -120,7 +120,8 @@ def run_scenario(
             controller's default.
         scenario: The commands.
         **controller_options: Passed on to :class:`~robustik.Controller` (``max_speed``,
-            ``max_linear_speed``, ``max_angular_speed``, ``refine``); the rate is the scenario's.
+            ``max_linear_speed``, ``max_angular_speed``, ``correction_budget``,
+            ``correction_brake_time``, ``refine``); the rate is the scenario's.
 
     Returns:
         The :class:`Run`.
