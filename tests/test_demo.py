@@ -45,7 +45,7 @@ def test_demo_quick_writes_the_report(tmp_path, capsys, monkeypatch):
     }
     assert all(r["limit_violations"] == 0 and r["nonfinite"] == 0 for r in data["runs"])
     assert {c["key"] for c in data["claims"]} >= {"exact", "rates", "unreachable", "limit"}
-    assert len(data["variants"]) == 6 * 5
+    assert len(data["variants"]) == 6 * 6
 
 
 def test_demo_one_scenario_for_a_robot_from_urdf(tmp_path, capsys):

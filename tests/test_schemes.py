@@ -63,7 +63,8 @@ class PaperOracle:
 
     With ``directional`` the weights of (23) use the direction-aware ramp u_s (the extension of
     :func:`robustik.schemes.equations.singular_ramp`) instead of d / d0s; ``alpha0l`` is the damping
-    of (27) at a limit (the paper uses alpha0 for both).
+    of (27) at a limit (the paper uses alpha0 for both); ``rise`` the limit ramps' rise per step as a
+    fraction of du (the paper's: 1).
     """
 
     def __init__(
@@ -78,12 +79,14 @@ class PaperOracle:
         wq0l=WQ0L,
         directional=False,
         alpha0l=None,
+        rise=1.0,
     ):
         self.lo, self.hi = robot.lower, robot.upper
         self.edges, self.sets, self.d0l, self.du = edges, sets, d0l, du
         self.alpha0, self.wq0s, self.wq0l = alpha0, wq0s, wq0l
         self.alpha0l = alpha0 if alpha0l is None else alpha0l
         self.directional = directional
+        self.rise = rise
         self.u = np.ones(robot.n)
         self.us = np.ones(len(edges))
         self.d_prev = [None] * len(edges)
@@ -113,7 +116,7 @@ class PaperOracle:
             if dl < self.d0l:
                 self.u[i] = max(self.u[i] - self.du, dl / self.d0l)
             else:
-                self.u[i] = min(self.u[i] + self.du, 1.0)
+                self.u[i] = min(self.u[i] + self.rise * self.du, 1.0)
             alphas.append(self.alpha0l * (1 - self.u[i] ** 2))
             w[i] = min(w[i], self.wq0l + (1 - self.wq0l) * self.u[i])
         return max(alphas), w
@@ -238,6 +241,7 @@ def test_paper_matches_an_independent_implementation_along_a_random_walk(directi
         0.1,
         directional=directional,
         alpha0l=0.07,
+        rise=0.5,
     )
     # Start next to the limits, so that ramps fall and rise, and regions are entered and left.
     q = np.where(rng.random(6) < 0.5, robot.lower + 0.05, robot.upper - 0.05)
@@ -359,8 +363,11 @@ def arm() -> Robot:
     return robots.planar((1.0, 0.7), limit=1.0)
 
 
-def test_ramp_falls_towards_a_limit_and_rises_away(arm):
-    scheme = Paper(arm, regions=(), limit_region=0.2, ramp_step=0.05, limit_damping_max=ALPHA0)
+@pytest.mark.parametrize("rise", [1.0, 0.5])
+def test_ramp_falls_towards_a_limit_and_rises_away(arm, rise):
+    scheme = Paper(
+        arm, regions=(), limit_region=0.2, ramp_step=0.05, ramp_rise=rise, limit_damping_max=ALPHA0
+    )
     q = np.array([1.0 - 0.1, 0.0])  # joint 0 halfway into its upper limit region: d / d0l = 0.5
     up = np.array([1e-3, 0.0])
     expected = 1.0
@@ -373,12 +380,30 @@ def test_ramp_falls_towards_a_limit_and_rises_away(arm):
         assert scheme.limit_damping[0] == damping
         assert scheme.ramps[1] == 1.0 and wq[1] == 1.0  # joint 1 is far from its limits
     assert expected == pytest.approx(0.5)
-    # Moving away: the distance is to the lower limit, far away; u rises by du per step to exactly 1.
-    for _ in range(12):
-        expected = min(expected + 0.05, 1.0)
+    # Moving away: the distance is to the lower limit, far away; u rises by ramp_rise * du per step
+    # (the paper's du with ramp_rise = 1) to exactly 1.
+    for _ in range(round(12 / rise)):
+        expected = min(expected + rise * 0.05, 1.0)
         damping, wq = scheme.update(q, None, None, -up)
         assert scheme.ramps[0] == pytest.approx(expected, abs=1e-12)
     assert scheme.ramps[0] == 1.0 and damping == 0.0 and np.all(wq == 1.0)
+
+
+def test_ramp_settles_down_when_the_direction_alternates(arm):
+    # A joint next to its limit whose solution points towards it and away on alternate cycles: with
+    # the paper's equal steps its ramp (and so its weight and damping) swings by du every cycle for
+    # as long as that lasts; with a slower rise it drifts down to d / d0l and stays there.
+    q = np.array([1.0 - 0.01, 0.0])  # d / d0l = 0.05
+    ramps = {}
+    for rise in (1.0, 0.5):
+        scheme = Paper(arm, regions=(), limit_region=0.2, ramp_step=0.05, ramp_rise=rise)
+        history = []
+        for k in range(120):  # (1 - 0.05) / (0.05 - 0.025) = 38 pairs of cycles to the floor
+            scheme.update(q, None, None, np.array([1e-3 if k % 2 == 0 else -1e-3, 0.0]))
+            history.append(scheme.ramps[0])
+        ramps[rise] = np.array(history[-10:])
+    assert np.all(np.abs(np.diff(ramps[1.0])) == pytest.approx(0.05))  # swinging: 0.95, 1, 0.95, ...
+    assert np.min(ramps[0.5]) == pytest.approx(0.05) and np.max(ramps[0.5]) <= 0.05 + 0.025 + 1e-12
 
 
 def test_ramp_is_symmetric_between_the_limits(arm):
@@ -843,6 +868,8 @@ def test_every_scheme_has_the_common_shape(rng):
         lambda r: Paper(r, limit_region=(0.1, 0.2)),
         lambda r: Paper(r, ramp_step=0.0),
         lambda r: Paper(r, ramp_step=1.5),
+        lambda r: Paper(r, ramp_rise=0.0),
+        lambda r: Paper(r, ramp_rise=1.5),
         lambda r: Paper(r, limit_damping_max=-0.1),
         lambda r: Paper(r, limit_damping_max=math.inf),
         lambda r: Paper(r, [SingularityRegion("x", AxisAngle(0, 6), 0.1, ())]),

@@ -76,9 +76,9 @@ def _variants(robot: Any) -> list[tuple[str, Any, dict[str, Any]]]:
     """The paper's scheme with other settings than the defaults, for the report's sensitivity table.
 
     Each takes back one default that goes beyond the paper's literal text (see docs/method.md): the
-    direction-aware weights of (23), the separate damping at joint limits, the controller's
-    correction budget and its braking; the last is all of them at once, with the previous 10-degree
-    elbow regions.
+    direction-aware weights of (23), the separate damping at joint limits, the slower rise of the
+    limit ramps, the controller's correction budget and its braking; the last is all of them at once,
+    with the previous 10-degree elbow regions.
     Returns ``(label, scheme, controller options)``.
     """
     from robustik.robots.singularities import BUILTIN_REGIONS
@@ -86,15 +86,16 @@ def _variants(robot: Any) -> list[tuple[str, Any, dict[str, Any]]]:
 
     regions = BUILTIN_REGIONS[robot.name]
     ten = {"puma560": 0.075, "ur5": 0.07}.get(robot.name)
-    literal: dict[str, Any] = {"directional_weights": False, "limit_damping_max": 0.02}
+    literal: dict[str, Any] = {"directional_weights": False, "limit_damping_max": 0.02, "ramp_rise": 1.0}
     as_printed = Paper(robot, regions(elbow_edge=ten), **literal) if ten else Paper(robot, **literal)
     return [
         ("Paper (23) as printed (directional_weights=False)", Paper(robot, directional_weights=False), {}),
         ("Paper one alpha_0 (limit_damping_max=0.02)", Paper(robot, limit_damping_max=0.02), {}),
+        ("Paper (25) as printed (ramp_rise=1)", Paper(robot, ramp_rise=1.0), {}),
         ("Paper no correction budget (correction_budget=None)", Paper(robot), {"correction_budget": None}),
         ("Paper no braking (correction_brake_time=None)", Paper(robot), {"correction_brake_time": None}),
         (
-            "Paper as printed (all four; 10-degree elbow regions)",
+            "Paper as printed (all five; 10-degree elbow regions)",
             as_printed,
             {"correction_budget": None, "correction_brake_time": None},
         ),

@@ -344,9 +344,9 @@ class RampedScheme(SchemeBase):
     """Plumbing of the schemes with singularity regions and the paper's joint-limit ramps (24)-(29).
 
     The fields (``damping_max``, ``weight_min_singular``, ``weight_min_limit``, ``limit_region``,
-    ``ramp_step``, ``directional_weights``, ``limit_damping_max``; keyword only) and their defaults
-    are documented on :class:`~robustik.schemes.Paper`. ``limit_damping_max`` holds the derived value
-    after construction.
+    ``ramp_step``, ``ramp_rise``, ``directional_weights``, ``limit_damping_max``; keyword only) and
+    their defaults are documented on :class:`~robustik.schemes.Paper`. ``limit_damping_max`` holds
+    the derived value after construction.
     """
 
     damping_max: float = field(default=0.02, kw_only=True)
@@ -354,6 +354,7 @@ class RampedScheme(SchemeBase):
     weight_min_limit: float = field(default=0.01, kw_only=True)
     limit_region: float | tuple[float, ...] = field(default=math.radians(10.0), kw_only=True)
     ramp_step: float = field(default=0.05, kw_only=True)
+    ramp_rise: float = field(default=0.5, kw_only=True)
     directional_weights: bool = field(default=True, kw_only=True)
     limit_damping_max: float | None = field(default=None, kw_only=True)
     _limits: FloatArray = field(init=False, repr=False)
@@ -386,6 +387,7 @@ class RampedScheme(SchemeBase):
         du = check_positive(self.ramp_step, "ramp_step")
         if du > 1.0:
             raise InvalidParameter(f"ramp_step must be in (0, 1], got {self.ramp_step}")
+        rise = check_fraction(self.ramp_rise, "ramp_rise")
         d0l = np.array(self.limit_region, dtype=float).reshape(-1)
         if d0l.size == 1:
             d0l = np.full(n, d0l[0])
@@ -399,7 +401,7 @@ class RampedScheme(SchemeBase):
         limits[2] = d0l
         self._set("_limits", limits)
         directional = 1.0 if self.directional_weights else 0.0
-        self._set("_params", np.array([alpha0, wq0s, wq0l, du, directional, alpha0l]))
+        self._set("_params", np.array([alpha0, wq0s, wq0l, du, directional, alpha0l, du * rise]))
         joint_state = np.empty((4, n))
         names = self._prepare_regions()
         self._set("_region_names", names)

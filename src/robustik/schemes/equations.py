@@ -211,6 +211,7 @@ def limit_ramps_into(
     damping_max: float,
     weight_min: float,
     ramp_step: float,
+    rise_step: float,
 ) -> None:
     r"""Equations (24)-(27): advance each joint's limit ramp u by one step, in ``joint_state``.
 
@@ -219,12 +220,19 @@ def limit_ramps_into(
         d_{l_i} &= \text{hilim}_i - q_i \text{ if } \delta q_{i,\text{old}} \ge 0,
             \text{ else } q_i - \text{lolim}_i \quad (24) \\
         u_{l_i} &\leftarrow \max\{u_{l_i} - \delta u,\ d_{l_i}/d_{0l}\} \text{ if } d_{l_i} < d_{0l},
-            \text{ else } \min\{u_{l_i} + \delta u,\ 1\} \quad (25) \\
+            \text{ else } \min\{u_{l_i} + \delta u_+,\ 1\} \quad (25) \\
         w_{ql_i} &= w_{q0l} + (1 - w_{q0l})\, u_{l_i} \quad (26), \qquad
         \alpha_{l_i} = \alpha_0 (1 - u_{l_i}^2) \quad (27)
 
-    A joint beyond the limit it moves towards (``d_l < 0``) counts as at it (``d_l = 0``), so u stays
-    in [0, 1]. An infinite limit gives ``d_l = inf``: a continuous joint's ramp stays at 1 (no ramp).
+    The paper's (25) rises by the same delta u it falls by; here the rise ``delta u_+`` is its own
+    parameter (``rise_step``; :class:`~robustik.schemes.Paper`'s ``ramp_rise``), because with equal
+    steps a joint next to its limit whose solution points towards it and away from it on alternate
+    cycles keeps its ramp, weight and damping alternating too, and the damping's swing rocks the
+    whole arm (measured on the UR5: joint 6 at 5 mrad from its limit during an unreachable command,
+    wrist rates alternating between 0.3 and 2.8 rad/s, 880 rad/s^2). With a slower rise such a ramp
+    drifts down and settles the joint on the damped side. A joint beyond the limit it moves towards
+    (``d_l < 0``) counts as at it (``d_l = 0``), so u stays in [0, 1]. An infinite limit gives
+    ``d_l = inf``: a continuous joint's ramp stays at 1 (no ramp).
     With u = 1 the weight is exactly 1 and the damping exactly 0.
 
     Args:
@@ -235,7 +243,8 @@ def limit_ramps_into(
             :data:`LIMIT_WEIGHT`.
         damping_max: alpha_0.
         weight_min: w_q0l in (0, 1].
-        ramp_step: delta u in (0, 1].
+        ramp_step: delta u in (0, 1], the fall per step.
+        rise_step: delta u_+ in (0, 1], the rise per step (the paper's: ``ramp_step``).
     """
     for i in range(q.shape[0]):
         if dq_prev[i] >= 0.0:
@@ -248,7 +257,7 @@ def limit_ramps_into(
         if dl < d0:
             u = max(u - ramp_step, dl / d0)
         else:
-            u = min(u + ramp_step, 1.0)
+            u = min(u + rise_step, 1.0)
         joint_state[RAMP, i] = u
         if u >= 1.0:
             joint_state[LIMIT_WEIGHT, i] = 1.0

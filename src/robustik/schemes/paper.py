@@ -83,7 +83,7 @@ def paper_update_into(
         else:
             d = region_distance(geometry[r], A, tip)
         singular_region_into(d, region_table[r, 0], region_table[r, 1:], params, region_state[r])
-    limit_ramps_into(q, dq_prev, joint_limits, joint_state, params[5], params[2], params[3])
+    limit_ramps_into(q, dq_prev, joint_limits, joint_state, params[5], params[2], params[3], params[6])
     return combine_into(region_state, joint_state)
 
 
@@ -234,6 +234,18 @@ class Paper(RampedScheme):
         ramp_step: delta u in (0, 1], the change of a ramp per update. Default 0.05: a ramp goes
             from 1 to 0 in 20 updates (67 ms at 300 Hz, 20 ms at 1 kHz), so a joint that turns back
             from its limit is free again after at most 20 updates.
+        ramp_rise: Beyond the paper (keyword only; default 0.5): a limit ramp rises by
+            ``ramp_rise * ramp_step`` per update while the joint moves away from its limit, and
+            falls by ``ramp_step`` while it moves towards it; the paper's (25) uses ``ramp_step``
+            for both (``ramp_rise=1``). With equal steps a joint next to its limit whose solution
+            points towards and away from it on alternate cycles keeps its ramp, weight and the
+            limit damping (27) swinging every cycle, and the swing of the damping, which acts on
+            the whole arm, rocks it: the UR5's wander script, joint 6 at 5 mrad from its limit while
+            the command is out of reach, had its wrist rates alternating between 0.3 and 2.8 rad/s
+            (880 rad/s^2; 146 with 0.5, and the largest orientation error of the unreachable phase
+            went from 28 to 15 degrees). With a slower rise such a ramp drifts down and settles the
+            joint on the damped side; a joint that really turns back is free after 40 updates
+            instead of 20 (0.13 s at 300 Hz).
         task_weights: (k,) task weights (keyword only); ``None`` for equation (30).
 
     Raises:

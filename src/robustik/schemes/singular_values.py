@@ -179,7 +179,7 @@ def singular_values_update_into(
             membership[i] = min(1.0, max(0.0, 2.0 * abs(V[i, best]) / threshold - 1.0))
         singular_region_into(s[best], edge, membership, params, region_state[r])
         s[best] = -1.0
-    limit_ramps_into(q, dq_prev, joint_limits, joint_state, params[5], params[2], params[3])
+    limit_ramps_into(q, dq_prev, joint_limits, joint_state, params[5], params[2], params[3], params[6])
     return combine_into(region_state, joint_state)
 
 
