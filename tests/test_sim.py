@@ -268,6 +268,18 @@ def test_braking_smooths_the_end_of_a_correction(name, scenario):
     assert paper.reachable_pos_max < unbraked.reachable_pos_max + 0.002  # at most 2 mm more error
 
 
+def test_slower_limit_ramp_rise_ends_the_chatter_next_to_a_limit():
+    # The UR5's wander script holds joint 6 a few mrad from its limit while the command is out of
+    # reach. With the paper's equal fall and rise of the limit ramp (ramp_rise=1) the joint's solution
+    # alternates direction and the ramp, weight and limit damping swing every cycle, rocking the
+    # wrist (880 rad/s^2 measured); with the default 0.5 the ramp settles (146).
+    run, paper = _run("ur5", "wander", Paper)
+    robot = _robot("ur5")
+    literal = compute_metrics(run_scenario(robot, Paper(robot, ramp_rise=1.0), run.scenario))
+    assert paper.peak_accel_max < 0.3 * literal.peak_accel_max
+    assert paper.limit_violations == 0 and paper.nonfinite == 0
+
+
 @pytest.mark.parametrize("name", ROBOTS)
 def test_unreachable_command_settles_at_the_nearest_pose_without_oscillating(name):
     run, paper = _run(name, "unreachable", Paper)
