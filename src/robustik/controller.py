@@ -723,10 +723,10 @@ class Controller:
             the largest joint accelerations of a run). Default 0.1 s; measured peak joint
             accelerations with it / without it (Puma 560, the demo's scenarios): wrist pass 40 /
             314 rad/s^2, unreachable command 102 / 301, joint limit 35 / 58, wander 73 / 316; UR5
-            wrist 69 / 610, unreachable 173 / 710, wander 146 / 608. The price: corrections end about 0.04 s later
-            (recovery from the unreachable command 0.60 vs 0.56 s) and small errors inside a
-            singularity region are corrected a little more slowly (largest elbow-pass error 1.5
-            vs 0.6 mm). Only the correction is braked; the command's own motion never is.
+            wrist 69 / 610, unreachable 173 / 710, wander 146 / 608. The price: corrections end
+            about 0.04 s later (recovery from the unreachable command 0.60 vs 0.56 s) and small
+            errors inside a singularity region are corrected a little more slowly (largest
+            elbow-pass error 1.5 vs 0.6 mm). Only the correction is braked; the command's own motion never is.
         refine: Extra Newton steps per cycle while the solution is exact (0: the paper's one solve).
 
     Raises:
