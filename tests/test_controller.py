@@ -413,3 +413,44 @@ def test_correction_brake_time_is_validated():
     for bad in (0.0, -1.0, math.nan, math.inf):
         with pytest.raises(InvalidParameter, match="correction_brake_time"):
             Controller(robot, correction_brake_time=bad)
+
+
+def test_reset_forgets_an_error_left_to_correct():
+    # A held far command leaves an error (and the flag that the next step must split it off); after
+    # a reset the controller runs bit for bit like a fresh one.
+    robot = robots.puma560()
+    q0 = NOMINAL["puma560"]
+    path = [robot.fk(q0 + 0.002 * k * np.ones(6)) for k in range(50)]
+    used = Controller(robot)
+    used.reset(q0)
+    for _ in range(5):
+        used.step(transl(0.2, 0.0, 0.0) @ robot.fk(q0))
+    assert used.last.task_bounded
+    used.reset(q0)
+    fresh = Controller(robot)
+    fresh.reset(q0)
+    for T in path:
+        np.testing.assert_array_equal(used.step(T), fresh.step(T))
+        assert used.flags == fresh.flags
+
+
+def test_only_an_error_left_by_a_shortened_or_weighted_step_is_split_off():
+    # White box: cmd[4, 1] is the flag, out[3] says whether the task step split off the command's
+    # motion. A damped step leaves its residual to the next step's dx = e (the fast path); a shortened
+    # one (here: a far command) makes the next step split and brake.
+    robot = robots.puma560()
+    q0 = NOMINAL["puma560"]
+    T0 = robot.fk(q0)
+    ctrl = Controller(robot, scheme=Constant(robot, 1e-3))
+    ctrl.reset(q0)
+    target = transl(0.0003, 0.0, 0.0) @ T0  # 0.3 mm: within the bounds and the budget
+    ctrl.step(target)
+    assert ctrl.last.damping > 0.0 and ctrl.flags == 0
+    assert np.linalg.norm(robot.fk(ctrl.q)[:3, 3] - target[:3, 3]) > 1e-9  # the damped step's residual
+    assert ctrl._cmd[4, 1] == 0.0
+    ctrl.step(transl(0.0006, 0.0, 0.0) @ T0)
+    assert ctrl._out[3] == 0.0  # the fast path, dx = e
+    ctrl.step(transl(0.1, 0.0, 0.0) @ T0)  # far: shortened
+    assert ctrl.last.task_bounded and ctrl._cmd[4, 1] == 1.0
+    ctrl.step(transl(0.1, 0.0, 0.0) @ T0)
+    assert ctrl._out[3] == 1.0  # split off, budgeted and braked

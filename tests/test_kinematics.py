@@ -263,9 +263,10 @@ def test_sincos_matches_the_math_library():
     )
     s, c = sincos_many(x)
     ms, mc = np.sin(x), np.cos(x)
-    # Two units in the last place of libm's value (libm itself is within one of the exact value).
-    assert np.all(np.abs(s - ms) <= 2 * np.spacing(np.abs(ms)))
-    assert np.all(np.abs(c - mc) <= 2 * np.spacing(np.abs(mc)))
+    # Within 3 units in the last place of libm's value (measured 2.0 against glibc; ours is within
+    # 2.1 of the exact value and a libm within 0.5-1, so 3 holds whatever the platform's libm).
+    assert np.all(np.abs(s - ms) <= 3 * np.spacing(np.abs(ms)))
+    assert np.all(np.abs(c - mc) <= 3 * np.spacing(np.abs(mc)))
     # The same inside the compiled kernels (compiled with fast-math flags that must not reorder the
     # reduction): a single revolute joint about z, whose pose is Rz(q), single and batched.
     turn = Robot([Joint("z", "continuous", np.eye(4), np.array([0.0, 0.0, 1.0]))])
@@ -273,7 +274,7 @@ def test_sincos_matches_the_math_library():
     for k in rng.integers(0, x.size, 300):
         np.testing.assert_array_equal(turn.fk(x[k : k + 1])[:2, 0], T[k, :2, 0])
     for got, want in ((T[:, 1, 0], ms), (T[:, 0, 0], mc), (-T[:, 0, 1], ms)):
-        assert np.all(np.abs(got - want) <= 2 * np.spacing(np.abs(want)))
+        assert np.all(np.abs(got - want) <= 3 * np.spacing(np.abs(want)))
 
 
 @nb.njit(cache=False)

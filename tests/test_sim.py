@@ -268,6 +268,17 @@ def test_braking_smooths_the_end_of_a_correction(name, scenario):
     assert paper.reachable_pos_max < unbraked.reachable_pos_max + 0.002  # at most 2 mm more error
 
 
+@pytest.mark.parametrize("name", ROBOTS)
+def test_braking_costs_nothing_where_the_damping_fades(name):
+    # The elbow pass: the error is left by damped steps and taken up by the next step's dx = e, not
+    # braked (braking it there let a larger error build up: UR5 1.2 against 0.7 mm, 59 against
+    # 14 rad/s^2).
+    run, paper = _run(name, "elbow", Paper)
+    unbraked = compute_metrics(run_scenario(_robot(name), Paper, run.scenario, correction_brake_time=None))
+    assert paper.peak_accel_max <= 1.1 * unbraked.peak_accel_max
+    assert paper.reachable_pos_max <= unbraked.reachable_pos_max + 0.0015
+
+
 def test_slower_limit_ramp_rise_ends_the_chatter_next_to_a_limit():
     # The UR5's wander script holds joint 6 a few mrad from its limit while the command is out of
     # reach. With the paper's equal fall and rise of the limit ramp (ramp_rise=1) the joint's solution

@@ -7,7 +7,8 @@ One step (:meth:`Controller.step`):
 2. forward kinematics, the Jacobian and the joint axes at the current ``q`` in one pass;
 3. the pose error ``e = [p* - p; log(R* R^T)]`` (base frame), and the task step ``dx``: ``e`` itself
    while its position part is within ``max_linear_speed * dt`` and its rotation part within
-   ``max_angular_speed * dt`` (the common case); otherwise the command's own motion over the cycle,
+   ``max_angular_speed * dt`` and the previous step was not shortened, scaled, clipped or weighted
+   (the common case); otherwise the command's own motion over the cycle,
    ``f = [p*_k - p*_{k-1}; log(R*_k R*_{k-1}^T)]``, plus the error left from before, ``r = e - f``,
    each shortened to those bounds, so that the linearisation holds when the command is far away or
    unreachable and the operator's motion is not held back by an old error;
@@ -122,7 +123,8 @@ class StepRecord:
         speed_limited: Whether the step was scaled down to the speed limits.
         limit_clamped: Whether a joint was clipped at a limit.
         task_bounded: Whether the task step was shortened: by the bounds (command far or unreachable)
-            or by the correction budget (the arm catching up on an error left from before).
+            or by the correction budget or its braking (the arm catching up on an error left from
+            before).
         refined: Newton steps added by ``refine``.
     """
 
@@ -205,10 +207,10 @@ def _task_step(
 ) -> bool:
     """The task step ``dx``: the pose error, or the command's motion plus the remaining error, bounded.
 
-    ``e`` (written) is the full pose error. When the previous step left no error (``cmd[4, 1]`` is
-    0: it was exact, nothing shortened, scaled or clipped) and the error's position and rotation
-    parts are within the bounds (``max_linear_speed * dt``, ``max_angular_speed * dt``), ``dx = e``
-    exactly (the common case: nothing else is computed). Otherwise ``f`` receives f', the command's
+    ``e`` (written) is the full pose error. When the previous step left no error to split off
+    (``cmd[4, 1]`` is 0: nothing shortened, scaled, clipped or weighted) and the error's position
+    and rotation parts are within the bounds (``max_linear_speed * dt``, ``max_angular_speed * dt``),
+    ``dx = e`` exactly (the common case: nothing else is computed). Otherwise ``f`` receives f', the command's
     own motion over the cycle bounded (``out[3]`` = 1 says so), and ``dx = f' + r'`` with r' the
     remaining error ``e - f'`` bounded: the operator's motion is not held back by an error left from
     before (a far command, or one the arm could not follow near a singularity or a limit), and the
@@ -623,9 +625,12 @@ def _finish_into(
         cmd[i, 2] = Tt[i, 2]
         cmd[i, 3] = Tt[i, 3]
     cmd[4, 0] = 1.0  # (row 3 of a checked command is 0 0 0 1 and is never read)
-    # Whether this step left an error for the next to correct: anything but an exact, unshortened,
-    # unscaled, unclipped step (refined or not, its residual is at most the linearisation error).
-    clean = damping == 0.0 and flags == 0
+    # Whether this step left an error for the next to split off, budget and brake: a shortened,
+    # scaled, clipped or weighted step. Damping alone does not count: inside a singularity region
+    # each damped step leaves part of its error, which the next step's e takes up at once, as
+    # without braking; braking it there only let a larger error build up, braked again on the way
+    # out (UR5 elbow pass: 1.2 against 0.7 mm, 59 against 14 rad/s^2).
+    clean = flags == 0
     for i in range(n):
         if wq[i] != 1.0:
             clean = False
@@ -718,15 +723,17 @@ class Controller:
             wander error over eight scripts is 10.4 mm at 0.9 (10.3 mm without a budget), 12.2 mm
             at 0.8, 9.2 mm at 1.0 (Puma 560).
         correction_brake_time: The time in which the braking of a correction may bring a joint from
-            its speed limit to rest [s] (a deceleration of ``max_speed / correction_brake_time``),
-            or ``None`` for none (the correction then stops within a cycle when the error is gone,
-            the largest joint accelerations of a run). Default 0.1 s; measured peak joint
-            accelerations with it / without it (Puma 560, the demo's scenarios): wrist pass 40 /
-            314 rad/s^2, unreachable command 102 / 301, joint limit 35 / 58, wander 73 / 316; UR5
-            wrist 69 / 610, unreachable 173 / 710, wander 146 / 608. The price: corrections end
-            about 0.04 s later (recovery from the unreachable command 0.60 vs 0.56 s) and small
-            errors inside a singularity region are corrected a little more slowly (largest
-            elbow-pass error 1.5 vs 0.6 mm). Only the correction is braked; the command's own motion never is.
+            its speed limit to rest [s]: a deceleration of ``max_speed / correction_brake_time``,
+            up to twice that in the last cycle, which makes a remaining motion below ``2 a dt^2``
+            at once (measured 1.4-2.0 x). ``None``: no braking (the correction then stops within a
+            cycle when the error is gone, the largest joint accelerations of a run). Default 0.1 s;
+            measured peak joint accelerations with it / without it (Puma 560, the demo's
+            scenarios): wrist pass 40 / 314 rad/s^2, unreachable command 102 / 301, joint limit
+            35 / 58, wander 73 / 316; UR5 wrist 69 / 610, unreachable 173 / 710, wander 146 / 608.
+            The price: corrections end about 0.04 s later (recovery from the unreachable command
+            0.60 vs 0.56 s) and an error left by a weighted step is corrected a little more slowly
+            (largest Puma 560 elbow-pass error 1.5 vs 0.6 mm). Only the correction is braked; the
+            command's own motion never is.
         refine: Extra Newton steps per cycle while the solution is exact (0: the paper's one solve).
 
     Raises:

@@ -93,7 +93,13 @@ def _sincos_reduced(x: float) -> tuple[float, float]:
 
 @nb.njit(cache=True)
 def sincos(x: float) -> tuple[float, float]:
-    """``(sin x, cos x)``, within two units in the last place of ``math.sin`` / ``math.cos``.
+    """``(sin x, cos x)``, within about two units in the last place of the exact values.
+
+    Measured: at most 2.0 ulp from glibc's ``sin`` / ``cos`` and 2.1 ulp from the exact values
+    (libm: 0.5), 0.6 ulp at the doubles nearest the multiples of pi/2. The reduced angle's rounding
+    error is dropped; carrying it into the kernels as fdlibm does gives 1 ulp but costs a fifth of
+    the batched kinematics' time (0.105 against 0.088 µs per UR5 configuration on one core), for
+    no visible gain in a chain whose products round more than that.
 
     Written out (rather than calling ``math``) so that a loop over many angles compiles to SIMD
     instructions: 4-8 angles per instruction instead of two library calls per angle. Arguments beyond
