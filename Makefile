@@ -32,8 +32,8 @@ test: lint
 bench: $(VENV)/.test-installed
 	$(BIN)/python benchmarks/bench_kinematics.py
 
-# Also drops the compiled-kernel caches: numba keys a cache on its own source file only, so after
-# editing a module that others inline, clear them (an install of a new version replaces every file).
+# Also drops the compiled-kernel caches (importing robustik drops them by itself when a module with
+# kernels has changed, since numba keys a cache on its own source file only: robustik._kernel_cache).
 clean:
 	rm -rf $(VENV) build dist .pytest_cache .ruff_cache
 	find src -name '*.nbi' -delete -o -name '*.nbc' -delete

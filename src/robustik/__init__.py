@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from robustik import _kernel_cache
 from robustik.controller import Controller, StepRecord
 from robustik.errors import (
     InvalidInput,
@@ -26,6 +27,10 @@ from robustik.schemes import (
     Undamped,
 )
 from robustik.wdls import WdlsInfo, ldl_measures, wdls, wdls_info
+
+# Before anything is compiled (kernels are compiled, or loaded from the cache, at their first call;
+# importing the package calls none): see the module.
+_kernel_cache.refresh()
 
 __version__ = "0.1.0"
 
