@@ -210,12 +210,12 @@ def _task_step(
     ``e`` (written) is the full pose error. When the previous step left no error to split off
     (``cmd[4, 1]`` is 0: nothing shortened, scaled, clipped or weighted) and the error's position
     and rotation parts are within the bounds (``max_linear_speed * dt``, ``max_angular_speed * dt``),
-    ``dx = e`` exactly (the common case: nothing else is computed). Otherwise ``f`` receives f', the command's
-    own motion over the cycle bounded (``out[3]`` = 1 says so), and ``dx = f' + r'`` with r' the
-    remaining error ``e - f'`` bounded: the operator's motion is not held back by an error left from
-    before (a far command, or one the arm could not follow near a singularity or a limit), and the
-    correction of that error is split off for the budget and the braking (:func:`_budget`).
-    Returns whether the step was shortened.
+    ``dx = e`` exactly (the common case: nothing else is computed). Otherwise ``f`` receives f',
+    the command's own motion over the cycle bounded (``out[3]`` = 1 says so), and ``dx = f' + r'``
+    with r' the remaining error ``e - f'`` bounded: the operator's motion is not held back by an
+    error left from before (a far command, or one the arm could not follow near a singularity or a
+    limit), and the correction of that error is split off for the budget and the braking
+    (:func:`_budget`, :func:`_brake`). Returns whether the step was shortened.
     """
     pose_error_into(Tt, T, e)
     out[3] = 0.0
@@ -411,10 +411,9 @@ def _views(ws: FloatArray, n: int):  # type: ignore[no-untyped-def]
     used / refinements done / flags / whether e2 holds the command's motion, bounds (5,): max
     position step, max rotation step, refinements allowed, correction budget (0: none), braking
     2 dt / brake_time (0: none), limits (3, n): lower, upper, max joint step, nxt (3, n): the new q,
-    dq and requested dq before they are committed, wx (6,), Tr (4, 4):
-    the cycle's intermediate reference pose, cmd (5, 4): the previous command (rows 0-3), a 1 in
-    ``cmd[4, 0]`` once there is one and in ``cmd[4, 1]`` when that step left an error to correct,
-    work (the solver's).
+    dq and requested dq before they are committed, wx (6,), Tr (4, 4): the cycle's intermediate
+    reference pose, cmd (5, 4): the previous command (rows 0-3), a 1 in ``cmd[4, 0]`` once there is
+    one and in ``cmd[4, 1]`` when that step left an error to split off, work (the solver's).
 
     ``cmd`` is the one piece of state in the buffer: it is written only when a step commits (with q)
     and cleared by a reset, so a rejected command leaves it as it was.
