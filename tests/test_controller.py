@@ -128,9 +128,17 @@ def test_parameters_are_validated():
         Controller(robot, refine=-1)
     with pytest.raises(InvalidParameter):
         Controller(robot, max_linear_speed=math.nan)
-    for budget in (0.0, -0.5, 1.5, math.nan):
+    for budget in (0.0, -0.5, 1.5, math.nan, "0.9", True):
         with pytest.raises(InvalidParameter):
             Controller(robot, correction_budget=budget)
+    # Not a number: the project's error, not a TypeError from deep inside.
+    for option in ("rate_hz", "max_linear_speed", "max_angular_speed", "correction_brake_time", "refine"):
+        for bad in ("fast", None if option != "correction_brake_time" else "0.1", True):
+            with pytest.raises(InvalidParameter, match=option):
+                Controller(robot, **{option: bad})
+    for bad in (math.inf, math.nan, 1.5):
+        with pytest.raises(InvalidParameter, match="refine"):
+            Controller(robot, refine=bad)
 
 
 def test_correction_budget_keeps_the_request_within_the_limits():

@@ -46,6 +46,7 @@ points away (no sticking, no chatter).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numba as nb
@@ -236,6 +237,18 @@ def _task_step(
     return shortened
 
 
+@nb.njit(cache=True, inline="always")
+def _scale_correction(dq_req: FloatArray, dq_f: FloatArray, dx: FloatArray, f: FloatArray, s: float) -> None:
+    """Scale the correction's share by s: ``dq_req = dq_f + s (dq_req - dq_f)``, ``dx = f' + s (dx - f')``.
+
+    The solution is linear in dx, so both stay consistent.
+    """
+    for i in range(dq_req.shape[0]):
+        dq_req[i] = dq_f[i] + s * (dq_req[i] - dq_f[i])
+    for i in range(6):
+        dx[i] = f[i] + s * (dx[i] - f[i])
+
+
 @nb.njit(cache=True)
 def _budget(
     dq_req: FloatArray,
@@ -270,11 +283,7 @@ def _budget(
     # A share at rounding level (the residual of an exact step) is left alone.
     if s >= 1.0 or share <= _NEGLIGIBLE_SHARE:
         return False
-    s = max(s, 0.0)
-    for i in range(n):
-        dq_req[i] = dq_f[i] + s * (dq_req[i] - dq_f[i])
-    for i in range(6):
-        dx[i] = f[i] + s * (dx[i] - f[i])
+    _scale_correction(dq_req, dq_f, dx, f, max(s, 0.0))
     return True
 
 
@@ -321,10 +330,7 @@ def _brake(
                 s = min(s, cap / c)
     if s >= 1.0:
         return False
-    for i in range(dq_req.shape[0]):
-        dq_req[i] = dq_f[i] + s * (dq_req[i] - dq_f[i])
-    for i in range(6):
-        dx[i] = f[i] + s * (dx[i] - f[i])
+    _scale_correction(dq_req, dq_f, dx, f, s)
     return True
 
 
@@ -687,6 +693,16 @@ def _paper_cycle(
 # --- the controller ---------------------------------------------------------------------------
 
 
+def _is_real(value: object) -> bool:
+    """Whether ``value`` is a real number (a bool is not)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def _positive_finite(value: object) -> bool:
+    """Whether ``value`` is a real number, finite and > 0."""
+    return _is_real(value) and math.isfinite(value) and value > 0  # type: ignore[arg-type]
+
+
 def _default_scheme(robot: Robot) -> Scheme:
     from robustik.robots.singularities import has_builtin_regions
 
@@ -757,19 +773,16 @@ class Controller:
             ("rate_hz", rate_hz),
             ("max_linear_speed", max_linear_speed),
             ("max_angular_speed", max_angular_speed),
+            ("correction_brake_time", 1.0 if correction_brake_time is None else correction_brake_time),
         ):
-            if not (math.isfinite(value) and value > 0):
-                raise InvalidParameter(f"{name} must be finite and > 0, got {value}")
-        if correction_budget is not None and not (0.0 < correction_budget <= 1.0):
-            raise InvalidParameter(f"correction_budget must be in (0, 1] or None, got {correction_budget}")
-        if int(refine) != refine or refine < 0:
-            raise InvalidParameter(f"refine must be an integer >= 0, got {refine}")
-        if correction_brake_time is not None and not (
-            math.isfinite(correction_brake_time) and correction_brake_time > 0
-        ):
-            raise InvalidParameter(
-                f"correction_brake_time must be finite and > 0, or None, got {correction_brake_time}"
-            )
+            if not _positive_finite(value):
+                none = " or None" if name == "correction_brake_time" else ""
+                raise InvalidParameter(f"{name} must be finite and > 0{none}, got {value!r}")
+        budget_ok = _is_real(correction_budget) and 0.0 < correction_budget <= 1.0  # type: ignore[operator]
+        if correction_budget is not None and not budget_ok:
+            raise InvalidParameter(f"correction_budget must be in (0, 1] or None, got {correction_budget!r}")
+        if not (_is_real(refine) and math.isfinite(refine) and int(refine) == refine and refine >= 0):
+            raise InvalidParameter(f"refine must be an integer >= 0, got {refine!r}")
         self.robot = robot
         self.scheme: Scheme = _default_scheme(robot) if scheme is None else scheme
         if self.scheme.robot is not robot and self.scheme.robot.n != robot.n:
