@@ -462,3 +462,69 @@ def test_only_an_error_left_by_a_shortened_or_weighted_step_is_split_off():
     assert ctrl.last.task_bounded and ctrl._cmd[4, 1] == 1.0
     ctrl.step(transl(0.1, 0.0, 0.0) @ T0)
     assert ctrl._out[3] == 1.0  # split off, budgeted and braked
+
+
+# --- defects found by review ----------------------------------------------------------------------
+
+
+def test_a_scheme_built_for_another_robot_is_refused():
+    # Same joint count, another arm: refused (it was accepted when only the count was compared).
+    with pytest.raises(InvalidParameter, match="another robot"):
+        Controller(robots.ur5(), scheme=Paper(robots.puma560()))
+    # Another instance of the same model: accepted.
+    ctrl = Controller(robots.ur5(), scheme=Paper(robots.ur5()))
+    ctrl.reset(NOMINAL["ur5"])
+    # Other limits on the same geometry: refused (the scheme's ramps would use the wrong ones).
+    arm = robots.ur5()
+    narrower = Robot(
+        [
+            Joint(j.name, j.type, j.origin, j.axis, lower=j.lower + 0.1, upper=j.upper - 0.1)
+            for j in arm.joints
+        ],
+        tip=arm.tip,
+        name=arm.name,
+    )
+    with pytest.raises(InvalidParameter, match="another robot"):
+        Controller(narrower, scheme=Paper(arm))
+
+
+def test_chan_lawrence_damps_by_the_whole_error_not_the_bounded_step():
+    from robustik.schemes import ChanLawrence
+    from robustik.spatial import pose_error
+
+    robot = robots.puma560()
+    q0 = NOMINAL["puma560"]
+    scheme = ChanLawrence(robot)
+    ctrl = Controller(robot, scheme=scheme)
+    ctrl.reset(q0)
+    target = transl(0.3, 0.0, 0.0) @ robot.fk(q0)  # 0.3 m away: the task step is bounded to 3.3 mm
+    ctrl.step(target)
+    e = pose_error(target, robot.fk(q0))
+    expected = scheme.damping_gain * float(np.sum((scheme.wx * e) ** 2))
+    assert ctrl.damping == pytest.approx(expected, rel=1e-12)
+    assert np.linalg.norm(ctrl.last.dx[:3]) < 0.02 * np.linalg.norm(e[:3])  # the step was bounded
+
+
+@pytest.mark.parametrize("scheme_name", ["Paper", "SingularValues"])
+def test_jitter_of_a_still_command_by_a_singularity_does_not_flip_the_weights(scheme_name):
+    from robustik.schemes import SingularValues
+
+    robot = robots.ur5()
+    scheme = Paper(robot) if scheme_name == "Paper" else SingularValues(robot)
+    ctrl = Controller(robot, scheme=scheme)
+    q0 = NOMINAL["ur5"].copy()
+    q0[4] = math.radians(3.0)  # inside the wrist region (and the smallest singular value's)
+    ctrl.reset(q0)
+    T0 = robot.fk(q0)
+    rng = np.random.default_rng(0)
+    weights = []
+    for _ in range(500):
+        T = T0.copy()
+        T[:3, 3] += rng.uniform(-1e-15, 1e-15, 3)
+        ctrl.step(T)
+        weights.append(ctrl.last.joint_weights)
+    assert np.min(weights) < 1.0  # the region's joints were held back at the start
+    changed = np.any(np.diff(np.array(weights), axis=0) != 0.0, axis=1)
+    # The ramps may settle over the first few dozen steps; after that the weights are constant.
+    assert np.count_nonzero(changed[100:]) == 0
+    assert np.count_nonzero(changed) <= 50

@@ -98,7 +98,7 @@ class PaperOracle:
         for j, (d, d0, joints) in enumerate(zip(distances, self.edges, self.sets, strict=True)):
             ratio = min(d / d0, 1.0)
             if self.directional and self.d_prev[j] is not None:
-                if d < self.d_prev[j]:  # approaching
+                if d < self.d_prev[j] - 1e-9 * d0:  # approaching (beyond a deadband of 1e-9 d0s)
                     self.us[j] = max(self.us[j] - self.du, ratio)
                 else:  # receding or standing still
                     self.us[j] = max(min(self.us[j] + self.du, 1.0), ratio)

@@ -703,6 +703,29 @@ def _positive_finite(value: object) -> bool:
     return _is_real(value) and math.isfinite(value) and value > 0  # type: ignore[arg-type]
 
 
+_GEOMETRY_SAMPLES = 5  # seeded configurations at which two models' kinematics are compared
+_GEOMETRY_TOL = 1e-9  # [m, rad] agreement of their poses and Jacobians
+
+
+def _same_geometry(a: Robot, b: Robot) -> bool:
+    """Whether two models describe the same chain: joint types, limits, poses and Jacobians.
+
+    Poses and Jacobians are compared at a few seeded configurations within the limits (to 1e-9),
+    so another instance of the same model (another ``ur5()``) agrees and another arm does not.
+    """
+    if a is b:
+        return True
+    if a.n != b.n or a.joint_types != b.joint_types:
+        return False
+    if not (np.array_equal(a.lower, b.lower) and np.array_equal(a.upper, b.upper)):
+        return False
+    Q = a.random_q(np.random.default_rng(0), _GEOMETRY_SAMPLES)
+    Ta, Ja = a.fk_jacobian(Q)
+    Tb, Jb = b.fk_jacobian(Q)
+    tol = _GEOMETRY_TOL
+    return bool(np.allclose(Ta, Tb, rtol=0.0, atol=tol) and np.allclose(Ja, Jb, rtol=0.0, atol=tol))
+
+
 def _default_scheme(robot: Robot) -> Scheme:
     from robustik.robots.singularities import has_builtin_regions
 
@@ -785,8 +808,11 @@ class Controller:
             raise InvalidParameter(f"refine must be an integer >= 0, got {refine!r}")
         self.robot = robot
         self.scheme: Scheme = _default_scheme(robot) if scheme is None else scheme
-        if self.scheme.robot is not robot and self.scheme.robot.n != robot.n:
-            raise InvalidParameter("the scheme was built for another robot")
+        if not _same_geometry(self.scheme.robot, robot):
+            raise InvalidParameter(
+                f"the scheme was built for another robot ({self.scheme.robot.name!r}, whose joints, "
+                f"limits or geometry differ from those of {robot.name!r})"
+            )
         n = robot.n
         self.rate_hz = float(rate_hz)
         self.dt = 1.0 / self.rate_hz
@@ -893,7 +919,7 @@ class Controller:
             code = _prepare(self._frames, self._ws, self._q, Tt)
             if code != _OK:
                 self._reject(code)
-            damping, wq = self.scheme.update(self._q, self._J, self._dx, self._dq_req)
+            damping, wq = self.scheme.update(self._q, self._J, self._dx, self._dq_req, error=self._e)
             _finish(
                 self._frames,
                 self._ws,

@@ -1,7 +1,7 @@
 """Damping and joint-weight schemes: the paper's (22)-(30), the classic (19)-(21), and baselines.
 
 A scheme sets the damping and the joint weights of each control step; the controller calls
-``scheme.update(q, J, dx, dq_prev) -> (damping, wq)`` once per step and solves with the scheme's task
+``scheme.update(q, J, dx, dq_prev, error=e) -> (damping, wq)`` once per step and solves with the scheme's task
 weights ``scheme.wx``. See :class:`Scheme` for the common shape.
 """
 

@@ -1,7 +1,7 @@
 r"""What every scheme looks like, the task weights of equation (30), and the shared plumbing.
 
 A scheme sets the damping :math:`\alpha` and the joint weights :math:`w_q` of each control step; the
-controller calls ``scheme.update(q, J, dx, dq_prev)`` once per step and passes the result, with the
+controller calls ``scheme.update(q, J, dx, dq_prev, error=e)`` once per step and passes the result, with the
 scheme's task weights ``wx``, to :func:`robustik.wdls.wdls`. Joint weights follow the paper: 1 is a
 free joint, a small weight holds the joint back.
 
@@ -91,15 +91,24 @@ class Scheme(Protocol):
         ...
 
     def update(
-        self, q: npt.ArrayLike, J: npt.ArrayLike, dx: npt.ArrayLike, dq_prev: npt.ArrayLike | None = None
+        self,
+        q: npt.ArrayLike,
+        J: npt.ArrayLike,
+        dx: npt.ArrayLike,
+        dq_prev: npt.ArrayLike | None = None,
+        *,
+        error: npt.ArrayLike | None = None,
     ) -> tuple[float, FloatArray]:
         """The damping and joint weights of this step.
 
         Args:
             q: (n,) joint positions [rad or m].
             J: (k, n) task Jacobian at q (rows [linear; angular] for the 6-d task).
-            dx: (k,) task-space step (the error the step corrects).
+            dx: (k,) the task-space step the solver will be given (bounded by the controller).
             dq_prev: (n,) the previous step's joint step; ``None`` on the first step (read as zeros).
+            error: (k,) the full task error, target minus current (the controller passes it; it
+                may be much larger than ``dx``, e.g. for a far or unreachable command); ``None``:
+                ``dx`` is the error.
 
         Returns:
             ``(damping, wq)``: alpha >= 0 and the (n,) joint weights in (0, 1] (a read-only view,

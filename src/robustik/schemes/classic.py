@@ -113,6 +113,8 @@ class NakamuraHanafusa(UnitWeightScheme):
         J: npt.ArrayLike,
         dx: npt.ArrayLike | None = None,
         dq_prev: npt.ArrayLike | None = None,
+        *,
+        error: npt.ArrayLike | None = None,
     ) -> tuple[float, FloatArray]:
         """The damping of (19) and unit joint weights.
 
@@ -121,6 +123,7 @@ class NakamuraHanafusa(UnitWeightScheme):
             J: (k, n) task Jacobian.
             dx: Not used.
             dq_prev: Not used.
+            error: Not used.
 
         Returns:
             ``(damping, ones)``.
@@ -201,6 +204,8 @@ class Mayorga(UnitWeightScheme):
         J: npt.ArrayLike,
         dx: npt.ArrayLike | None = None,
         dq_prev: npt.ArrayLike | None = None,
+        *,
+        error: npt.ArrayLike | None = None,
     ) -> tuple[float, FloatArray]:
         """The damping of (20), from P factored with the previous damping; unit joint weights.
 
@@ -209,6 +214,7 @@ class Mayorga(UnitWeightScheme):
             J: (k, n) task Jacobian.
             dx: Not used.
             dq_prev: Not used.
+            error: Not used.
 
         Returns:
             ``(damping, ones)``.
@@ -235,7 +241,8 @@ class ChanLawrence(UnitWeightScheme):
 
         \alpha = \alpha_0 \, \| W_x \delta x_e \|^2
 
-    The error is the ``dx`` the controller passes (target minus current pose, position rows first),
+    The error is the full task error the controller passes as ``error`` (target minus current pose,
+    position rows first; not the bounded step ``dx``, which for a far command is much shorter),
     *weighted* by W_x: unweighted, metres and radians would be added, and the damping would depend
     on the length unit; weighted, the error and the damping are in the units of the weighted problem
     that the solver damps. There is no upper bound: a large error (an unreachable command) gives a
@@ -267,32 +274,36 @@ class ChanLawrence(UnitWeightScheme):
         J: npt.ArrayLike | None,
         dx: npt.ArrayLike,
         dq_prev: npt.ArrayLike | None = None,
+        *,
+        error: npt.ArrayLike | None = None,
     ) -> tuple[float, FloatArray]:
         """The damping of (21) and unit joint weights.
 
         Args:
             q: (n,) joint positions (checked, otherwise unused).
             J: Not used.
-            dx: (k,) task error.
+            dx: (k,) the bounded task step; the error when ``error`` is not given.
             dq_prev: Not used.
+            error: (k,) the task error, target minus current.
 
         Returns:
             ``(damping, ones)``.
 
         Raises:
-            InvalidInput: a dx of the wrong shape, NaN or inf.
+            InvalidInput: an error of the wrong shape, NaN or inf.
         """
         self._q(q)
         wx = self._wx
+        name, value = ("dx", dx) if error is None else ("error", error)
         try:
-            dxa = np.asarray(dx, dtype=np.float64)
+            ea = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError) as exc:
-            raise InvalidInput(f"dx must be numeric, got {type(dx).__name__}: {exc}") from None
-        if dxa.shape != wx.shape:
-            raise InvalidInput(f"dx must have shape {wx.shape}, got {dxa.shape}")
-        e = float(np.linalg.norm(wx * dxa))
+            raise InvalidInput(f"{name} must be numeric, got {type(value).__name__}: {exc}") from None
+        if ea.shape != wx.shape:
+            raise InvalidInput(f"{name} must have shape {wx.shape}, got {ea.shape}")
+        e = float(np.linalg.norm(wx * ea))
         if not math.isfinite(e):
-            raise InvalidInput("dx contains NaN or inf")
+            raise InvalidInput(f"{name} contains NaN or inf")
         return self._record(e, self.damping_gain * e * e)
 
 
@@ -323,6 +334,8 @@ class Constant(UnitWeightScheme):
         J: npt.ArrayLike | None = None,
         dx: npt.ArrayLike | None = None,
         dq_prev: npt.ArrayLike | None = None,
+        *,
+        error: npt.ArrayLike | None = None,
     ) -> tuple[float, FloatArray]:
         """``(damping, ones)``; q is checked, the rest unused."""
         self._q(q)
@@ -351,6 +364,8 @@ class Undamped(UnitWeightScheme):
         J: npt.ArrayLike | None = None,
         dx: npt.ArrayLike | None = None,
         dq_prev: npt.ArrayLike | None = None,
+        *,
+        error: npt.ArrayLike | None = None,
     ) -> tuple[float, FloatArray]:
         """``(0.0, ones)``; q is checked, the rest unused."""
         self._q(q)

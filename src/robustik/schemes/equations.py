@@ -24,6 +24,16 @@ Beyond the paper: direction-aware singular weights
     ``d_s / d_0s``, so these weights are never below the literal (23), and they are exactly 1 outside
     the region. With ``directional = False`` the weights are the paper's literal (23).
 
+    The direction has a deadband (:data:`SINGULAR_DEADBAND`): the distance must fall by more than
+    ``1e-9 d_0s`` in one update to count as approaching. Without it, rounding-level jitter of a
+    command held still near a singularity (1e-15 m on the position) moves the distance up and down
+    by a few 1e-15 and flipped the ramp between falling and rising at nearly every step (the UR5 at
+    rest 3 degrees from its wrist singularity: the weights changed at 390 of steps 100-500); with
+    it, such an arm counts as standing still, its ramp settles within 20 steps, and the weights
+    stop changing. Any real approach
+    (faster than ``1e-9 d_0s`` per cycle, e.g. 5e-8 rad/s at 300 Hz for a 10-degree wrist region) is
+    still seen as one, so the joint set is held back while the arm moves in.
+
 State layout (float64, written in place)
     ``region_state`` (R, 4 + n), one row per singularity region j:
     ``[d_sj, alpha_sj, u_sj, d_sj_prev, w_qs_1j, ..., w_qs_nj]``: the distance (:data:`DISTANCE`),
@@ -57,6 +67,7 @@ __all__ = [
     "LIMIT_WEIGHT",
     "PREVIOUS",
     "RAMP",
+    "SINGULAR_DEADBAND",
     "SINGULAR_RAMP",
     "WEIGHTS",
     "combine_into",
@@ -73,6 +84,9 @@ DAMPING = 1
 SINGULAR_RAMP = 2
 PREVIOUS = 3
 WEIGHTS = 4
+SINGULAR_DEADBAND = 1e-9
+"""A region's distance must fall by more than this fraction of its edge in one update to count as
+approaching (:func:`singular_ramp`): rounding-level jitter of a still arm is standing still."""
 # Rows of joint_state.
 RAMP = 0
 LIMIT_DAMPING = 1
@@ -132,9 +146,11 @@ def singular_ramp(d: float, d_prev: float, edge: float, u: float, ramp_step: flo
     .. math::
 
         r = \min(d_s / d_{0s}, 1), \quad
-        u_s \leftarrow \begin{cases} \max\{u_s - \delta u,\ r\} & d_s < d_{s,\text{prev}}
-        \text{ (approaching)} \\ \max\{\min\{u_s + \delta u,\ 1\},\ r\} & \text{else
+        u_s \leftarrow \begin{cases} \max\{u_s - \delta u,\ r\} & d_s < d_{s,\text{prev}} - \epsilon
+        d_{0s} \text{ (approaching)} \\ \max\{\min\{u_s + \delta u,\ 1\},\ r\} & \text{else
         (receding or standing still)} \end{cases}
+
+    with the deadband :math:`\epsilon` = :data:`SINGULAR_DEADBAND` (see the module docstring).
 
     On the first update after a reset (``d_prev`` NaN) ``u_s = r``, the literal (23). ``u_s`` is
     never below ``r``, so the weight :func:`singular_weight` gives is never below the literal one,
@@ -153,7 +169,7 @@ def singular_ramp(d: float, d_prev: float, edge: float, u: float, ramp_step: flo
     r = d / edge if d < edge else 1.0
     if not math.isfinite(d_prev):
         return r
-    if d < d_prev:
+    if d < d_prev - SINGULAR_DEADBAND * edge:
         return max(u - ramp_step, r)
     return max(min(u + ramp_step, 1.0), r)
 

@@ -317,6 +317,8 @@ class Paper(RampedScheme):
         J: npt.ArrayLike | None = None,
         dx: npt.ArrayLike | None = None,
         dq_prev: npt.ArrayLike | None = None,
+        *,
+        error: npt.ArrayLike | None = None,
     ) -> tuple[float, FloatArray]:
         """The damping and joint weights of this step, equations (22)-(29).
 
@@ -327,6 +329,7 @@ class Paper(RampedScheme):
             dx: Not used (as ``J``).
             dq_prev: (n,) the previous step's joint step, whose signs pick the limit of (24);
                 ``None`` on the first step (zeros: every joint counts as moving up).
+            error: Not used.
 
         Returns:
             ``(damping, wq)``: alpha and the (n,) joint weights (a read-only view, overwritten by the

@@ -276,6 +276,8 @@ class SingularValues(RampedScheme):
         J: npt.ArrayLike,
         dx: npt.ArrayLike | None = None,
         dq_prev: npt.ArrayLike | None = None,
+        *,
+        error: npt.ArrayLike | None = None,
     ) -> tuple[float, FloatArray]:
         """The damping and joint weights of this step.
 
@@ -284,6 +286,7 @@ class SingularValues(RampedScheme):
             J: (k, n) task Jacobian at q (k = len(wx)).
             dx: Not used.
             dq_prev: (n,) previous joint step; ``None`` on the first step.
+            error: Not used.
 
         Returns:
             ``(damping, wq)`` (wq a read-only view, overwritten by the next update).
