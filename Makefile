@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench tracking clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +19,10 @@ $(VENV)/.test-installed: pyproject.toml | $(BIN)/python
 	$(PIP) install --quiet -e ".[test,viz]"
 	touch $@
 
+$(VENV)/.bench-installed: pyproject.toml | $(BIN)/python
+	$(PIP) install --quiet -e ".[test,viz,bench]"
+	touch $@
+
 demo: $(VENV)/.demo-installed
 	$(BIN)/robustik demo
 
@@ -31,6 +35,11 @@ test: lint
 
 bench: $(VENV)/.test-installed
 	$(BIN)/python benchmarks/bench_kinematics.py
+
+# The held-out tracking evaluation beside pink and mink (about a minute); writes docs/tracking.md.
+tracking: $(VENV)/.bench-installed
+	$(BIN)/python benchmarks/bench_tracking.py --peers pink,pink-noposture,mink \
+		--markdown docs/tracking.md --json out/tracking.json
 
 # Also drops the compiled-kernel caches (importing robustik drops them by itself when a module with
 # kernels has changed, since numba keys a cache on its own source file only: robustik._kernel_cache).

@@ -405,6 +405,15 @@ def _wrapped_steps(robot: Robot, q0: FloatArray, q: FloatArray) -> FloatArray:
     return dq
 
 
+def _hold_nonfinite(q: FloatArray, finite: npt.NDArray[np.bool_], q0: FloatArray) -> FloatArray:
+    """``q`` with each row that is not finite replaced by the last finite one (``q0`` before any)."""
+    if np.all(finite):
+        return q
+    last = np.maximum.accumulate(np.where(finite, np.arange(len(q)), -1))
+    held = np.concatenate([q0[None], q])[last + 1]
+    return np.asarray(held)
+
+
 def summarise(
     robot: Robot,
     runs: Sequence[CaseRun],
@@ -438,7 +447,7 @@ def summarise(
         q = run.q
         finite = np.all(np.isfinite(q), axis=1)
         nonfinite += int(np.count_nonzero(~finite))
-        qf = np.where(finite[:, None], q, run.case.q0)
+        qf = _hold_nonfinite(q, finite, run.case.q0)
         err = pose_error(run.case.targets, robot.fk(qf))
         p = np.linalg.norm(err[:, :3], axis=1)
         r = np.linalg.norm(err[:, 3:], axis=1)
