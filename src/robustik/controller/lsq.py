@@ -1,0 +1,364 @@
+r"""The bounded solve: the paper's weighted cost (17) minimised over a box, by a primal active set.
+
+In the scaled variables :math:`z = W_q^{-1} \delta q` the step of one control cycle is
+
+.. math::
+
+    \min_z \; \| b - G z \|^2 + \alpha \| z \|^2 \quad \text{subject to} \quad l \le z \le u,
+    \qquad G = W_x J W_q, \; b = W_x \delta x,
+
+the cost (16) of the paper (with :math:`\alpha`, not :math:`\alpha^2`, see :mod:`robustik.wdls`)
+with per-joint box bounds. Without active bounds its solution is (17); with them it is what a
+bounded least squares keeps and a uniform scaling of (17) afterwards loses.
+
+The method (Lawson and Hanson's, for a box): start from the unconstrained solution clipped into the
+box, with the clipped variables fixed at their bounds; solve for the free variables with the fixed
+ones held (:func:`_solve_free`); if that point is inside the box, release the fixed variable whose
+Lagrange multiplier has the wrong sign (the cost decreases by moving it into the box), else move
+towards it as far as the box allows and fix the variable that blocks. Every iterate is feasible,
+the cost never increases, and for n <= 7 variables it ends in a few iterations (``iterations``).
+
+The free solve uses the k x k form (17) when more than k variables are free (with
+:math:`\alpha = 0` it returns the least-norm solution, so a redundant arm's task step has no
+self-motion in it) and the n_F x n_F normal equations otherwise (the least-squares solution of a
+square or over-determined task). The normal equations stay accurate where G_F is rank deficient and
+``b`` has a part outside its range: the k x k form would amplify that part by the inverse of the
+damping floor before ``G_F^T`` cancels it, leaving rounding errors of about ``eps / floor``. Either factorisation falls back to the
+solver's damping floor (:data:`robustik.wdls.DAMPING_FLOOR_REL`) when it is not positive definite.
+Nothing is allocated: ``work`` and ``index`` are the caller's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+import numpy.typing as npt
+
+from robustik.errors import InvalidInput
+from robustik.spatial import FloatArray
+from robustik.wdls import DAMPING_FLOOR_REL
+
+__all__ = [
+    "AT_LOWER",
+    "AT_UPPER",
+    "FIXED",
+    "FREE",
+    "bounded_lsq",
+    "bounded_lsq_into",
+    "lsq_work_size",
+]
+
+FREE = 0
+"""A variable strictly inside its bounds (state code)."""
+AT_LOWER = -1
+"""A variable held at its lower bound."""
+AT_UPPER = 1
+"""A variable held at its upper bound."""
+FIXED = 2
+"""A variable whose bounds coincide."""
+
+_FEASIBLE_REL = 1e-12  # a candidate beyond a bound by less than this fraction of the box is inside
+_MULTIPLIER_REL = 1e-12  # a multiplier smaller than this (relative) has no sign
+
+
+@nb.njit(cache=True)
+def lsq_work_size(k: int, n: int) -> int:
+    """Length of the ``work`` buffer of :func:`bounded_lsq_into` for G of shape (k, n)."""
+    m = max(k, n)
+    return 2 * m * m + 3 * m + k + n  # M, C (m x m), y (m), cand (n), r (k), rho (m)
+
+
+@nb.njit(cache=True, inline="always")
+def _cholesky(M: FloatArray, m: int) -> bool:
+    """In place, the lower Cholesky factor of the m x m row-major matrix in ``M``; False if not PD."""
+    for j in range(m):
+        s = M[j * m + j]
+        for p in range(j):
+            s -= M[j * m + p] * M[j * m + p]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        M[j * m + j] = d
+        for i in range(j + 1, m):
+            t = M[i * m + j]
+            for p in range(j):
+                t -= M[i * m + p] * M[j * m + p]
+            M[i * m + j] = t / d
+    return True
+
+
+@nb.njit(cache=True, inline="always")
+def _factor_floored(M: FloatArray, C: FloatArray, m: int) -> None:
+    """Factor the m x m matrix in ``M`` (kept) into ``C``; with the damping floor if it is not PD.
+
+    A pivot counts as zero when it is not above ``DAMPING_FLOOR_REL * max(1, max_i M_ii)``: the
+    floor is then added to the diagonal (as :func:`robustik.wdls.wdls_into` does), and again ten
+    thousand times larger should rounding defeat it.
+    """
+    big = 1.0
+    for i in range(m):
+        big = max(big, M[i * m + i])
+    floor = DAMPING_FLOOR_REL * big
+    add = 0.0
+    for _ in range(4):
+        for i in range(m * m):
+            C[i] = M[i]
+        for i in range(m):
+            C[i * m + i] += add
+        ok = _cholesky(C, m)
+        if ok:
+            for j in range(m):
+                if C[j * m + j] * C[j * m + j] <= floor and add == 0.0:
+                    ok = False
+        if ok:
+            return
+        add = floor if add == 0.0 else add * 1e4
+
+
+@nb.njit(cache=True, inline="always")
+def _substitute(C: FloatArray, m: int, y: FloatArray) -> None:
+    """Solve ``C C^T x = y`` in place (C lower triangular, row-major m x m)."""
+    for i in range(m):
+        s = y[i]
+        for p in range(i):
+            s -= C[i * m + p] * y[p]
+        y[i] = s / C[i * m + i]
+    for i in range(m - 1, -1, -1):
+        s = y[i]
+        for p in range(i + 1, m):
+            s -= C[p * m + i] * y[p]
+        y[i] = s / C[i * m + i]
+
+
+@nb.njit(cache=True)
+def _solve_free(
+    G: FloatArray,
+    b: FloatArray,
+    alpha: float,
+    z: FloatArray,
+    state: npt.NDArray[np.int64],
+    cand: FloatArray,
+    index: npt.NDArray[np.int64],
+    work: FloatArray,
+) -> None:
+    """``cand``: the minimiser over the free variables with the others held at ``z``; held ones copied."""
+    k, n = G.shape
+    m = max(k, n)
+    M = work[: m * m]
+    C = work[m * m : 2 * m * m]
+    y = work[2 * m * m : 2 * m * m + m]
+    r = work[2 * m * m + m + n : 2 * m * m + m + n + k]
+    nf = 0
+    for j in range(n):
+        cand[j] = z[j]
+        if state[j] == FREE:
+            index[nf] = j
+            nf += 1
+    if nf == 0:
+        return
+    for i in range(k):
+        s = b[i]
+        for j in range(n):
+            if state[j] != FREE:
+                s -= G[i, j] * z[j]
+        r[i] = s
+    if nf > k:
+        # (17) on the free columns: P = G_F G_F^T + alpha I, y = P^-1 r, z_F = G_F^T y.
+        for i in range(k):
+            for p in range(i + 1):
+                s = 0.0
+                for a in range(nf):
+                    j = index[a]
+                    s += G[i, j] * G[p, j]
+                M[i * k + p] = s
+                M[p * k + i] = s
+            M[i * k + i] += alpha
+        _factor_floored(M, C, k)
+        for i in range(k):
+            y[i] = r[i]
+        _substitute(C, k, y)
+        for a in range(nf):
+            j = index[a]
+            s = 0.0
+            for i in range(k):
+                s += G[i, j] * y[i]
+            cand[j] = s
+    else:
+        # The normal equations of the free columns: (G_F^T G_F + alpha I) z_F = G_F^T r.
+        for a in range(nf):
+            ja = index[a]
+            for c in range(a + 1):
+                jc = index[c]
+                s = 0.0
+                for i in range(k):
+                    s += G[i, ja] * G[i, jc]
+                M[a * nf + c] = s
+                M[c * nf + a] = s
+            M[a * nf + a] += alpha
+            s = 0.0
+            for i in range(k):
+                s += G[i, ja] * r[i]
+            y[a] = s
+        _factor_floored(M, C, nf)
+        _substitute(C, nf, y)
+        for a in range(nf):
+            cand[index[a]] = y[a]
+
+
+@nb.njit(cache=True)
+def bounded_lsq_into(
+    G: FloatArray,
+    b: FloatArray,
+    alpha: float,
+    lo: FloatArray,
+    hi: FloatArray,
+    z: FloatArray,
+    state: npt.NDArray[np.int64],
+    index: npt.NDArray[np.int64],
+    work: FloatArray,
+) -> int:
+    r"""Minimise ``||b - G z||^2 + alpha ||z||^2`` over ``lo <= z <= hi``; no allocation.
+
+    Args:
+        G: (k, n) the weighted Jacobian :math:`W_x J W_q`.
+        b: (k,) the weighted task step :math:`W_x \delta x`.
+        alpha: The damping, >= 0.
+        lo: (n,) lower bounds (finite).
+        hi: (n,) upper bounds, ``lo <= hi``.
+        z: (n,) receives the minimiser (always within the box).
+        state: (n,) receives each variable's state: :data:`FREE`, :data:`AT_LOWER`,
+            :data:`AT_UPPER` or :data:`FIXED`.
+        index: (n,) int64 scratch.
+        work: At least :func:`lsq_work_size` ``(k, n)`` entries.
+
+    Returns:
+        The number of free solves (>= 1); ``-1`` for inconsistent shapes, an empty box or NaN.
+    """
+    k, n = G.shape
+    if (
+        b.shape[0] != k
+        or lo.shape[0] != n
+        or hi.shape[0] != n
+        or z.shape[0] != n
+        or state.shape[0] != n
+        or index.shape[0] < n
+        or work.shape[0] < lsq_work_size(k, n)
+    ):
+        return -1
+    for j in range(n):
+        if not (lo[j] <= hi[j]) or not math.isfinite(lo[j]) or not math.isfinite(hi[j]):
+            return -1
+    m = max(k, n)
+    cand = work[2 * m * m + m : 2 * m * m + m + n]
+    rho = work[2 * m * m + m + n + k : 2 * m * m + 2 * m + n + k]  # the residual
+    # Start: the unconstrained minimiser (every variable free), clipped into the box.
+    for j in range(n):
+        z[j] = 0.0
+        state[j] = FIXED if lo[j] == hi[j] else FREE
+        if state[j] == FIXED:
+            z[j] = lo[j]
+    _solve_free(G, b, alpha, z, state, cand, index, work)
+    solves = 1
+    for j in range(n):
+        if state[j] == FREE:
+            if cand[j] <= lo[j]:
+                z[j] = lo[j]
+                state[j] = AT_LOWER
+            elif cand[j] >= hi[j]:
+                z[j] = hi[j]
+                state[j] = AT_UPPER
+            else:
+                z[j] = cand[j]
+        if not math.isfinite(cand[j]):
+            return -1
+    held = False
+    for j in range(n):
+        if state[j] == AT_LOWER or state[j] == AT_UPPER:
+            held = True
+    if not held:
+        return solves  # the unconstrained minimiser is inside the box
+    scale = 0.0
+    for i in range(k):
+        scale = max(scale, abs(b[i]))
+    limit = 4 * n + 4
+    while solves < limit:
+        _solve_free(G, b, alpha, z, state, cand, index, work)
+        solves += 1
+        # The largest step towards the candidate that the box allows, and the variable that blocks.
+        t = 1.0
+        block = -1
+        for j in range(n):
+            if state[j] != FREE:
+                continue
+            tol = _FEASIBLE_REL * (hi[j] - lo[j])
+            d = cand[j] - z[j]
+            if cand[j] > hi[j] + tol and d > 0.0:
+                tj = (hi[j] - z[j]) / d
+                if tj < t:
+                    t, block = tj, j
+            elif cand[j] < lo[j] - tol and d < 0.0:
+                tj = (lo[j] - z[j]) / d
+                if tj < t:
+                    t, block = tj, j
+        for j in range(n):
+            if state[j] == FREE:
+                z[j] = min(max(z[j] + t * (cand[j] - z[j]), lo[j]), hi[j])
+        if block >= 0:
+            if cand[block] > hi[block]:
+                z[block] = hi[block]
+                state[block] = AT_UPPER
+            else:
+                z[block] = lo[block]
+                state[block] = AT_LOWER
+            continue
+        # Inside the box: release the held variable whose multiplier says the cost falls inwards.
+        for i in range(k):
+            s = b[i]
+            for j in range(n):
+                s -= G[i, j] * z[j]
+            rho[i] = s
+        worst = 0.0
+        release = -1
+        for j in range(n):
+            if state[j] != AT_LOWER and state[j] != AT_UPPER:
+                continue
+            g = alpha * z[j]
+            col = 0.0
+            for i in range(k):
+                g -= G[i, j] * rho[i]
+                col += G[i, j] * G[i, j]
+            tol = _MULTIPLIER_REL * (math.sqrt(col) * scale + alpha * abs(z[j])) + 1e-300
+            # At the lower bound the cost must not fall as z_j grows (g >= 0), at the upper as it
+            # shrinks (g <= 0).
+            violation = -g if state[j] == AT_LOWER else g
+            if violation > tol and violation > worst:
+                worst, release = violation, j
+        if release < 0:
+            break
+        state[release] = FREE
+    return solves
+
+
+def bounded_lsq(
+    G: npt.ArrayLike, b: npt.ArrayLike, alpha: float, lo: npt.ArrayLike, hi: npt.ArrayLike
+) -> tuple[FloatArray, npt.NDArray[np.int64], int]:
+    """:func:`bounded_lsq_into` for Python callers: ``(z, state, solves)``.
+
+    Raises:
+        InvalidInput: inconsistent shapes, an empty or infinite box, NaN.
+    """
+    Ga = np.ascontiguousarray(G, dtype=float)
+    if Ga.ndim != 2:
+        raise InvalidInput(f"G must be a 2-D array, got shape {Ga.shape}")
+    k, n = Ga.shape
+    ba, la, ha = (np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (b, lo, hi))
+    z = np.empty(n)
+    state = np.empty(n, dtype=np.int64)
+    index = np.empty(n, dtype=np.int64)
+    work = np.empty(lsq_work_size(k, n))
+    solves = bounded_lsq_into(Ga, ba, float(alpha), la, ha, z, state, index, work)
+    if solves < 0:
+        raise InvalidInput("bounded_lsq: inconsistent shapes, an empty or infinite box, or NaN")
+    return z, state, solves

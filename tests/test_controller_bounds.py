@@ -1,0 +1,81 @@
+"""The controller's per-joint step bounds against brute force."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from robustik.controller.bounds import RELAXED_ACCELERATION, RELAXED_SPEED, braking_step, step_bounds_into
+
+
+def _stops_within(s: float, d: float, delta: float, slack: float = 1e-15) -> bool:
+    """Brute force: the steps s, s - delta, ... (while positive) sum to at most d."""
+    total = 0.0
+    while s > 0.0:
+        total += s
+        s -= delta
+    return total <= d * (1 + 1e-12) + slack
+
+
+@pytest.mark.parametrize("delta", [1e-4, 3e-3, 0.05])
+def test_braking_step_is_the_largest_step_that_can_stop(delta, rng):
+    for d in np.concatenate(
+        [[0.0, delta / 3, delta, 1.5 * delta, 3 * delta], rng.uniform(0, 200 * delta, 200)]
+    ):
+        b = braking_step(d, delta)
+        assert 0.0 <= b <= d
+        assert _stops_within(b, d, delta)
+        assert not _stops_within(b * (1 + 1e-9) + 1e-15, d, delta, slack=0.0)  # nothing larger stops in time
+    # Continuous and increasing in d; about sqrt(2 delta d) far from the limit.
+    ds = np.linspace(0.0, 50 * delta, 5001)
+    bs = np.array([braking_step(d, delta) for d in ds])
+    assert np.all(np.diff(bs) >= -1e-15) and np.max(np.abs(np.diff(bs))) < 2 * delta * 0.02
+    assert braking_step(1e4 * delta, delta) == pytest.approx(math.sqrt(2e4) * delta, rel=1e-2)
+    assert braking_step(0.3, math.inf) == 0.3 and braking_step(math.inf, delta) == math.inf
+
+
+def test_bounds_hold_and_are_never_empty_along_random_motions(rng):
+    n = 5
+    lower, upper = -np.ones(n), np.ones(n)
+    lower[4], upper[4] = -np.inf, np.inf  # a joint without limits
+    max_step = np.full(n, 0.01)
+    max_change = np.full(n, 4e-4)
+    lo, hi = np.empty(n), np.empty(n)
+    for _ in range(20):
+        q = rng.uniform(-1, 1, n)
+        dq = np.zeros(n)
+        for _ in range(400):
+            flags = step_bounds_into(q, dq, lower, upper, max_step, max_change, lo, hi)
+            assert flags == 0 and np.all(lo <= hi)
+            # The bounds are the intersection of speed, acceleration and braking.
+            assert np.all(hi <= max_step) and np.all(lo >= -max_step)
+            assert np.all(hi <= dq + max_change + 1e-15) and np.all(lo >= dq - max_change - 1e-15)
+            # Drive hard towards a limit half the time: the bounds brake the joint in time.
+            pick = rng.random(n)
+            dq = np.where(pick < 0.5, hi, lo + (hi - lo) * rng.random(n))
+            q = q + dq
+            assert np.all(q <= upper + 1e-15) and np.all(q >= lower - 1e-15)
+            for i in range(4):
+                assert _stops_within(dq[i], upper[i] - q[i] + dq[i], max_change[i])
+
+
+def test_outside_the_limits_the_position_comes_first():
+    lower, upper = -np.ones(2), np.ones(2)
+    max_step, max_change = np.full(2, 0.01), np.full(2, 1e-4)
+    lo, hi = np.empty(2), np.empty(2)
+    # Slightly outside (a re-seed to a measured arm), at rest: back inside, faster than the
+    # acceleration bound would allow.
+    q = np.array([1.0 + 0.002, -1.0 - 0.002])
+    flags = step_bounds_into(q, np.zeros(2), lower, upper, max_step, max_change, lo, hi)
+    assert flags == RELAXED_ACCELERATION
+    assert hi[0] == pytest.approx(-0.002) and lo[1] == pytest.approx(0.002)
+    # Far outside: back inside in one step, beyond the speed limit.
+    q = np.array([1.05, 0.0])
+    flags = step_bounds_into(q, np.zeros(2), lower, upper, max_step, max_change, lo, hi)
+    assert flags == RELAXED_ACCELERATION | RELAXED_SPEED
+    assert lo[0] == hi[0] == pytest.approx(-0.05)
+    # A previous step faster than the speed limit (a re-seed in motion) is braked at the limit rate.
+    flags = step_bounds_into(np.zeros(2), np.array([0.02, 0.0]), lower, upper, max_step, max_change, lo, hi)
+    assert flags == RELAXED_ACCELERATION and hi[0] == 0.01

@@ -1,0 +1,98 @@
+"""The controller's bounded solve against scipy's bounded least squares on the same problems."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+
+from robustik import InvalidInput
+from robustik.controller.lsq import AT_LOWER, AT_UPPER, FIXED, FREE, bounded_lsq
+
+
+def _problem(rng, n, alpha, rank_deficient=False, width=1.0):
+    G = rng.normal(size=(6, n)) * rng.uniform(0.1, 3.0, n)
+    if rank_deficient:
+        G[:, -1] = G[:, 0]
+    b = rng.normal(size=6)
+    A = np.vstack([G, np.sqrt(alpha) * np.eye(n)])
+    rhs = np.concatenate([b, np.zeros(n)])
+    free = np.linalg.lstsq(A, rhs, rcond=None)[0]
+    size = np.abs(free).max()
+    centre = free + rng.normal(size=n) * size * rng.uniform(0.0, 1.5)
+    half = rng.uniform(0.05, 2.0, n) * size * width
+    return G, b, A, rhs, centre - half, centre + half
+
+
+def _cost(A, rhs, x):
+    return float(np.sum((A @ x - rhs) ** 2))
+
+
+@pytest.mark.parametrize("n", [3, 5, 6, 7, 8])
+@pytest.mark.parametrize("alpha", [1e-3, 0.1])
+def test_damped_minimiser_matches_scipy(n, alpha, rng):
+    # With damping the minimiser is unique: the same point.
+    for _ in range(150):
+        G, b, A, rhs, lo, hi = _problem(rng, n, alpha)
+        z, state, _ = bounded_lsq(G, b, alpha, lo, hi)
+        ref = lsq_linear(A, rhs, bounds=(lo, hi), method="bvls", tol=1e-15)
+        assert np.all(z >= lo) and np.all(z <= hi)
+        np.testing.assert_allclose(z, ref.x, rtol=0, atol=1e-9 * (1 + np.abs(ref.x).max()))
+        # The states say where each variable is.
+        np.testing.assert_array_equal(z[state == AT_LOWER], lo[state == AT_LOWER])
+        np.testing.assert_array_equal(z[state == AT_UPPER], hi[state == AT_UPPER])
+        inside = state == FREE
+        assert np.all((z[inside] > lo[inside]) & (z[inside] < hi[inside]))
+
+
+@pytest.mark.parametrize("n", [3, 6, 7, 8])
+@pytest.mark.parametrize("rank_deficient", [False, True])
+def test_undamped_minimum_matches_scipy(n, rank_deficient, rng):
+    # Without damping the minimiser need not be unique (n > 6, or a rank-deficient G): the same
+    # minimum, to the accuracy that the damping floor leaves where G is rank deficient: the floor
+    # epsilon (1e-12 of the largest diagonal entry, at most ||G||_F^2) costs at most epsilon ||z||^2.
+    for _ in range(150):
+        G, b, A, rhs, lo, hi = _problem(rng, n, 0.0, rank_deficient)
+        z, _, _ = bounded_lsq(G, b, 0.0, lo, hi)
+        ref = lsq_linear(A, rhs, bounds=(lo, hi), method="bvls", tol=1e-15)
+        assert np.all(z >= lo) and np.all(z <= hi)
+        floor = 1e-12 * max(1.0, float(np.sum(G * G)))
+        assert _cost(A, rhs, z) <= _cost(A, rhs, ref.x) + 1e-14 * float(b @ b) + 2 * floor * float(z @ z)
+
+
+def test_inside_the_box_it_is_the_paper_solution_and_one_solve(rng):
+    from robustik.wdls import wdls
+
+    G = rng.normal(size=(6, 7))
+    b = rng.normal(size=6)
+    expected = wdls(G, b, np.ones(6), np.ones(7), 0.0)  # (17), the least-norm solution
+    z, state, solves = bounded_lsq(G, b, 0.0, expected - 1.0, expected + 1.0)
+    np.testing.assert_allclose(z, expected, rtol=1e-12, atol=1e-14)
+    assert solves == 1 and np.all(state == FREE)
+
+
+def test_coinciding_bounds_fix_a_variable(rng):
+    G, b = rng.normal(size=(6, 6)), rng.normal(size=6)
+    lo, hi = -np.ones(6), np.ones(6)
+    lo[2] = hi[2] = 0.25
+    z, state, _ = bounded_lsq(G, b, 1e-3, lo, hi)
+    assert state[2] == FIXED and z[2] == 0.25
+    A = np.vstack([G, np.sqrt(1e-3) * np.eye(6)])
+    keep = [0, 1, 3, 4, 5]
+    rest = lsq_linear(
+        A[:, keep],
+        np.concatenate([b, np.zeros(6)]) - A[:, 2] * 0.25,
+        bounds=(lo[keep], hi[keep]),
+        method="bvls",
+    )
+    np.testing.assert_allclose(z[keep], rest.x, atol=1e-9)
+
+
+def test_bad_input_is_refused():
+    G = np.eye(6)
+    with pytest.raises(InvalidInput):
+        bounded_lsq(G, np.ones(6), 0.0, np.ones(6), np.zeros(6))  # empty box
+    with pytest.raises(InvalidInput):
+        bounded_lsq(G, np.ones(5), 0.0, -np.ones(6), np.ones(6))
+    with pytest.raises(InvalidInput):
+        bounded_lsq(G, np.ones(6), 0.0, np.full(6, -np.inf), np.ones(6))
