@@ -25,8 +25,8 @@ from robustik.schemes import (
     combine_into,
     default_task_weights,
     manipulability,
-    paper_update_into,
     region_distances,
+    scheme_update_into,
 )
 from robustik.wdls import wdls
 from singular_sets import SINGULAR
@@ -521,7 +521,7 @@ def test_paper_with_a_callable_region(planar_2r, rng):
 
     region = SingularityRegion("elbow", distance, 0.3, (0, 1))
     scheme = Paper(planar_2r, [region], directional_weights=False, limit_damping_max=ALPHA0)
-    assert not scheme.compiled_only and Paper(planar_2r, ()).compiled_only
+    assert len(scheme.callables) == 1 and not Paper(planar_2r, ()).callables
     for q in rng.uniform(-0.5, 0.5, size=(30, 2)):
         damping, wq = scheme.update(q, None, None)
         s = abs(math.sin(q[1]))
@@ -556,22 +556,20 @@ def test_diagnostics_are_read_only_views_and_reset_restores_the_ramps(arm):
 
 
 @nb.njit(cache=False)
-def _fused(frames, q, dq_prev, T, A, geometry, region_table, region_state, joint_limits, joint_state, params):
-    chain_single(frames, q, T, T[:, :0], A)
-    return paper_update_into(
-        A, T[:3, 3], q, dq_prev, geometry, region_table, region_state, joint_limits, joint_state, params
-    )
+def _fused(frames, q, dq_prev, T, A, J, e, wx, ints, floats):
+    chain_single(frames, q, T, J, A)
+    return scheme_update_into(ints, floats, q, J, A, T[:3, 3], e, wx, dq_prev)
 
 
 def test_the_compiled_update_can_be_called_from_compiled_code(rng):
     robot = robots.ur5()
     a, b = Paper(robot), Paper(robot)
-    T, A = np.empty((4, 4)), np.empty((6, 6))
+    T, A, J = np.empty((4, 4)), np.empty((6, 6)), np.empty((6, 6))
     q = robot.random_q(rng)
     dq = np.zeros(6)
     for _ in range(30):
         damping, wq = a.update(q, None, None, dq)
-        fused = _fused(robot._frames, q, dq, T, A, *b.arrays)
+        fused = _fused(robot._frames, q, dq, T, A, J, np.zeros(6), b.wx, *b.kernel)
         assert fused == damping
         np.testing.assert_array_equal(b.joint_weights, wq)
         np.testing.assert_array_equal(b.distances, a.distances)

@@ -1,6 +1,8 @@
 """The teleoperation slave: commanded poses in, safe joint commands out (:class:`Controller`)."""
 
 from robustik.controller.core import (
+    ACCEL_LIMITED,
+    DEFAULT_ACCELERATION_TIME,
     DEFAULT_MAX_SPEED,
     HELD,
     LIMIT_CLAMPED,
@@ -8,10 +10,14 @@ from robustik.controller.core import (
     SPEED_LIMITED,
     TASK_BOUNDED,
     Controller,
+    ControllerState,
     StepRecord,
 )
+from robustik.controller.redundancy import LimitBarrier, MidRange, Posture
 
 __all__ = [
+    "ACCEL_LIMITED",
+    "DEFAULT_ACCELERATION_TIME",
     "DEFAULT_MAX_SPEED",
     "HELD",
     "LIMIT_CLAMPED",
@@ -19,5 +25,9 @@ __all__ = [
     "SPEED_LIMITED",
     "TASK_BOUNDED",
     "Controller",
+    "ControllerState",
+    "LimitBarrier",
+    "MidRange",
+    "Posture",
     "StepRecord",
 ]

@@ -1,4 +1,4 @@
-r"""The bounds of one control step: per joint, an interval for the joint step from speed, acceleration and limits.
+r"""The bounds of one control step: per joint, an interval for its step from speed, acceleration and limits.
 
 For joint i with speed limit :math:`v_i`, acceleration limit :math:`a_i`, control period
 :math:`\Delta t`, previous step :math:`s^-` and distances :math:`d^+, d^-` to its upper and lower

@@ -23,8 +23,9 @@ The free solve uses the k x k form (17) when more than k variables are free (wit
 self-motion in it) and the n_F x n_F normal equations otherwise (the least-squares solution of a
 square or over-determined task). The normal equations stay accurate where G_F is rank deficient and
 ``b`` has a part outside its range: the k x k form would amplify that part by the inverse of the
-damping floor before ``G_F^T`` cancels it, leaving rounding errors of about ``eps / floor``. Either factorisation falls back to the
-solver's damping floor (:data:`robustik.wdls.DAMPING_FLOOR_REL`) when it is not positive definite.
+damping floor before ``G_F^T`` cancels it, leaving rounding errors of about ``eps / floor``. Either
+factorisation falls back to the solver's damping floor (:data:`robustik.wdls.DAMPING_FLOOR_REL`)
+when it is not positive definite.
 Nothing is allocated: ``work`` and ``index`` are the caller's.
 """
 
@@ -47,7 +48,9 @@ __all__ = [
     "FREE",
     "bounded_lsq",
     "bounded_lsq_into",
+    "factor_floored",
     "lsq_work_size",
+    "substitute",
 ]
 
 FREE = 0
@@ -90,7 +93,7 @@ def _cholesky(M: FloatArray, m: int) -> bool:
 
 
 @nb.njit(cache=True, inline="always")
-def _factor_floored(M: FloatArray, C: FloatArray, m: int) -> None:
+def factor_floored(M: FloatArray, C: FloatArray, m: int) -> None:
     """Factor the m x m matrix in ``M`` (kept) into ``C``; with the damping floor if it is not PD.
 
     A pivot counts as zero when it is not above ``DAMPING_FLOOR_REL * max(1, max_i M_ii)``: the
@@ -118,7 +121,7 @@ def _factor_floored(M: FloatArray, C: FloatArray, m: int) -> None:
 
 
 @nb.njit(cache=True, inline="always")
-def _substitute(C: FloatArray, m: int, y: FloatArray) -> None:
+def substitute(C: FloatArray, m: int, y: FloatArray) -> None:
     """Solve ``C C^T x = y`` in place (C lower triangular, row-major m x m)."""
     for i in range(m):
         s = y[i]
@@ -175,10 +178,10 @@ def _solve_free(
                 M[i * k + p] = s
                 M[p * k + i] = s
             M[i * k + i] += alpha
-        _factor_floored(M, C, k)
+        factor_floored(M, C, k)
         for i in range(k):
             y[i] = r[i]
-        _substitute(C, k, y)
+        substitute(C, k, y)
         for a in range(nf):
             j = index[a]
             s = 0.0
@@ -201,8 +204,8 @@ def _solve_free(
             for i in range(k):
                 s += G[i, ja] * r[i]
             y[a] = s
-        _factor_floored(M, C, nf)
-        _substitute(C, nf, y)
+        factor_floored(M, C, nf)
+        substitute(C, nf, y)
         for a in range(nf):
             cand[index[a]] = y[a]
 

@@ -15,7 +15,8 @@ from robustik.schemes.classic import (
     manipulability,
 )
 from robustik.schemes.equations import combine_into, limit_ramps_into, singular_region_into
-from robustik.schemes.paper import Paper, PaperArrays, paper_step, paper_update_into
+from robustik.schemes.kernel import scheme_update_into
+from robustik.schemes.paper import Paper, paper_update_into
 from robustik.schemes.regions import TIP, AxisAngle, PlaneDistance, SingularityRegion, region_distances
 from robustik.schemes.singular_values import SingularValues, singular_values_update_into
 
@@ -27,7 +28,6 @@ __all__ = [
     "Mayorga",
     "NakamuraHanafusa",
     "Paper",
-    "PaperArrays",
     "PlaneDistance",
     "Scheme",
     "SingularValues",
@@ -37,9 +37,9 @@ __all__ = [
     "default_task_weights",
     "limit_ramps_into",
     "manipulability",
-    "paper_step",
     "paper_update_into",
     "region_distances",
+    "scheme_update_into",
     "singular_region_into",
     "singular_values_update_into",
 ]

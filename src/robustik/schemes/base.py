@@ -5,6 +5,11 @@ controller calls ``scheme.update(q, J, dx, dq_prev, error=e)`` once per step and
 scheme's task weights ``wx``, to :func:`robustik.wdls.wdls`. Joint weights follow the paper: 1 is a
 free joint, a small weight holds the joint back.
 
+Every scheme keeps its parameters and state in two flat buffers (``scheme.kernel``, laid out as
+:mod:`robustik.schemes.kernel` describes), and its ``update`` is one call of the compiled
+:func:`~robustik.schemes.kernel.scheme_update_into`, the same call the controller's compiled step
+makes: one implementation of each scheme.
+
 Returned arrays (``wq`` and the diagnostics) are read-only views of buffers that the scheme owns and
 overwrites at the next ``update``: no allocation per step. Copy them to keep them.
 """
@@ -13,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -30,6 +35,16 @@ from robustik.schemes.equations import (
     RAMP,
     SINGULAR_RAMP,
     WEIGHTS,
+)
+from robustik.schemes.kernel import (
+    HEADER,
+    P_CONDITIONING,
+    P_DAMPING,
+    P_MEMORY,
+    PARAMS,
+    SchemeViews,
+    allocate,
+    scheme_update_into,
 )
 from robustik.spatial import FloatArray
 
@@ -207,6 +222,14 @@ class SchemeBase:
     _wx: FloatArray = field(init=False, repr=False)
     _wx_view: FloatArray = field(init=False, repr=False)
     _zeros: FloatArray = field(init=False, repr=False)
+    _no_J: FloatArray = field(init=False, repr=False)
+    _no_A: FloatArray = field(init=False, repr=False)
+    _no_e: FloatArray = field(init=False, repr=False)
+    _no_tip: FloatArray = field(init=False, repr=False)
+    _ints: npt.NDArray[np.int64] = field(init=False, repr=False)
+    _floats: FloatArray = field(init=False, repr=False)
+    _views: SchemeViews = field(init=False, repr=False)
+    _kind: ClassVar[int]
 
     def __post_init__(self) -> None:
         if not isinstance(self.robot, Robot):
@@ -217,17 +240,89 @@ class SchemeBase:
             wx = np.array(self.task_weights, dtype=float)
             if wx.ndim != 1 or wx.size == 0 or not np.all(np.isfinite(wx)) or not np.all(wx > 0):
                 raise InvalidParameter(f"task_weights must be a 1-D array of finite values > 0, got {wx}")
+        n = self.robot.n
         self._set("_wx", wx)
         self._set("_wx_view", _readonly(wx))
-        self._set("_zeros", np.zeros(self.robot.n))
+        self._set("_zeros", np.zeros(n))
+        self._set("_no_J", np.zeros((wx.shape[0], n)))
+        self._set("_no_A", np.zeros((n, 6)))
+        self._set("_no_e", np.zeros(wx.shape[0]))
+        self._set("_no_tip", np.zeros(3))
 
     def _set(self, name: str, value: object) -> None:
         object.__setattr__(self, name, value)
+
+    def _allocate(self, regions: int, work: int) -> SchemeViews:
+        """Allocate the scheme's buffers (see :mod:`robustik.schemes.kernel`); their named views."""
+        n = self.robot.n
+        ints, floats = allocate(self._kind, n, self._wx.shape[0], regions, work)
+        o = PARAMS
+        parts = []
+        for size, shape in (
+            (3 * n, (3, n)),
+            (4 * n, (4, n)),
+            (regions * (1 + n), (regions, 1 + n)),
+            (regions * (4 + n), (regions, 4 + n)),
+        ):
+            parts.append(floats[o : o + size].reshape(shape))
+            o += size
+        views = SchemeViews(floats[:PARAMS], *parts, floats[o : o + work])
+        views.joint_state[:] = 1.0
+        views.joint_state[LIMIT_DAMPING] = 0.0
+        self._set("_ints", ints)
+        self._set("_floats", floats)
+        self._set("_views", views)
+        return views
+
+    @property
+    def kernel(self) -> tuple[npt.NDArray[np.int64], FloatArray]:
+        """``(ints, floats)``: the buffers a compiled caller passes to ``scheme_update_into``."""
+        return self._ints, self._floats
+
+    @property
+    def geometry(self) -> npt.NDArray[np.int64]:
+        """(R, 4) the encoded regions (rows of zeros for a scheme without geometric regions)."""
+        R = int(self._ints[2])
+        return self._ints[HEADER : HEADER + 4 * R].reshape((R, 4))
 
     @property
     def wx(self) -> FloatArray:
         """(k,) task weights, the diagonal of W_x (read-only)."""
         return self._wx_view
+
+    @property
+    def damping(self) -> float:
+        """The damping alpha of the last update."""
+        return float(self._views.params[P_DAMPING])
+
+    @property
+    def conditioning_damping(self) -> float:
+        """The damping of the last update without the joint-limit damping (27) of the ramps."""
+        return float(self._views.params[P_CONDITIONING])
+
+    def _run(
+        self,
+        q: FloatArray,
+        dq: FloatArray,
+        J: FloatArray | None = None,
+        A: FloatArray | None = None,
+        tip: FloatArray | None = None,
+        e: FloatArray | None = None,
+    ) -> float:
+        """One compiled update; the damping (NaN when an input it reads is not finite)."""
+        return float(
+            scheme_update_into(
+                self._ints,
+                self._floats,
+                q,
+                self._no_J if J is None else J,
+                self._no_A if A is None else A,
+                self._no_tip if tip is None else tip,
+                self._no_e if e is None else e,
+                self._wx,
+                dq,
+            )
+        )
 
     def _q(self, q: npt.ArrayLike) -> FloatArray:
         n = self.robot.n
@@ -239,7 +334,7 @@ class SchemeBase:
             raise InvalidInput(f"q must be numeric, got {type(q).__name__}: {exc}") from None
         if qa.shape != (n,):
             raise InvalidInput(f"q must have shape ({n},) for {self.robot.name}, got {qa.shape}")
-        return qa
+        return np.ascontiguousarray(qa)
 
     def _dq(self, dq_prev: npt.ArrayLike | None) -> FloatArray:
         if dq_prev is None:
@@ -253,7 +348,7 @@ class SchemeBase:
             raise InvalidInput(f"dq_prev must be numeric, got {type(dq_prev).__name__}: {exc}") from None
         if da.shape != (n,):
             raise InvalidInput(f"dq_prev must have shape ({n},), got {da.shape}")
-        return da
+        return np.ascontiguousarray(da)
 
     def _J(self, J: npt.ArrayLike, check_finite: bool = True) -> FloatArray:
         if type(J) is np.ndarray and J.dtype is _F64 and J.ndim == 2:
@@ -270,33 +365,44 @@ class SchemeBase:
             )
         if check_finite and not np.all(np.isfinite(Ja)):
             raise InvalidInput("J contains NaN or inf")
-        return Ja
+        return np.ascontiguousarray(Ja)
 
 
 @dataclass(frozen=True, eq=False)
 class UnitWeightScheme(SchemeBase):
-    """Plumbing of the schemes that only set the damping (unit joint weights, no ramps)."""
+    """Plumbing of the schemes that only set the damping (unit joint weights, no ramps).
+
+    A scheme with a measure reports it in ``distances`` (one entry) and its damping in
+    ``region_damping``.
+    """
 
     _ones: FloatArray = field(init=False, repr=False)
-    _measures: FloatArray = field(init=False, repr=False)
-    _measure_damping: FloatArray = field(init=False, repr=False)
     _measures_view: FloatArray = field(init=False, repr=False)
     _measure_damping_view: FloatArray = field(init=False, repr=False)
-    _last: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        n = self.robot.n
-        names = self._measure_names()
-        self._set("_ones", _readonly(np.ones(n)))
-        self._set("_measures", np.full(len(names), np.nan))
-        self._set("_measure_damping", np.zeros(len(names)))
-        self._set("_measures_view", _readonly(self._measures))
-        self._set("_measure_damping_view", _readonly(self._measure_damping))
-        self._set("_last", np.zeros(1))
+        views = self._allocate(len(self._measure_names()), self._work_size())
+        self._set("_ones", _readonly(views.joint_state[JOINT_WEIGHT]))
+        self._set("_measures_view", _readonly(views.region_state[:, DISTANCE]))
+        self._set("_measure_damping_view", _readonly(views.region_state[:, DAMPING]))
+        self._configure(views.params)
+        self.reset()
 
     def _measure_names(self) -> tuple[str, ...]:
         return ()
+
+    def _work_size(self) -> int:
+        return 0
+
+    def _configure(self, params: FloatArray) -> None:
+        """Write the scheme's constants into its parameter slots."""
+        raise NotImplementedError
+
+    def _measured(self, alpha: float) -> tuple[float, FloatArray]:
+        if not alpha >= 0.0:  # pragma: no cover - the inputs are checked before the update
+            raise InvalidInput("the update's inputs contain NaN or inf")
+        return alpha, self._ones
 
     @property
     def region_names(self) -> tuple[str, ...]:
@@ -319,11 +425,6 @@ class UnitWeightScheme(SchemeBase):
         return self._ones
 
     @property
-    def damping(self) -> float:
-        """The damping alpha of the last update."""
-        return float(self._last[0])
-
-    @property
     def joint_weights(self) -> FloatArray:
         """(n,) ones."""
         return self._ones
@@ -336,16 +437,10 @@ class UnitWeightScheme(SchemeBase):
         """
         if q is not None:
             self._q(q)
-        self._measures[:] = np.nan
-        self._measure_damping[:] = 0.0
-        self._last[0] = 0.0
-
-    def _record(self, measure: float | None, alpha: float) -> tuple[float, FloatArray]:
-        if measure is not None:
-            self._measures[0] = measure
-            self._measure_damping[0] = alpha
-        self._last[0] = alpha
-        return alpha, self._ones
+        views = self._views
+        views.region_state[:, DISTANCE] = np.nan
+        views.region_state[:, DAMPING] = 0.0
+        views.params[[P_DAMPING, P_CONDITIONING, P_MEMORY]] = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -366,10 +461,6 @@ class RampedScheme(SchemeBase):
     ramp_rise: float = field(default=0.5, kw_only=True)
     directional_weights: bool = field(default=True, kw_only=True)
     limit_damping_max: float | None = field(default=None, kw_only=True)
-    _limits: FloatArray = field(init=False, repr=False)
-    _params: FloatArray = field(init=False, repr=False)
-    _joint_state: FloatArray = field(init=False, repr=False)
-    _region_state: FloatArray = field(init=False, repr=False)
     _region_names: tuple[str, ...] = field(init=False, repr=False)
     _wq_view: FloatArray = field(init=False, repr=False)
     _ramps_view: FloatArray = field(init=False, repr=False)
@@ -404,33 +495,35 @@ class RampedScheme(SchemeBase):
             raise InvalidParameter(f"limit_region must be one value or {n} values, got {d0l.size}")
         if not np.all(np.isfinite(d0l)) or not np.all(d0l > 0):
             raise InvalidParameter(f"limit_region must be finite and > 0, got {d0l.tolist()}")
-        limits = np.empty((3, n))
-        limits[0] = self.robot.lower
-        limits[1] = self.robot.upper
-        limits[2] = d0l
-        self._set("_limits", limits)
-        directional = 1.0 if self.directional_weights else 0.0
-        self._set("_params", np.array([alpha0, wq0s, wq0l, du, directional, alpha0l, du * rise]))
-        joint_state = np.empty((4, n))
         names = self._prepare_regions()
         self._set("_region_names", names)
-        R = len(names)
-        region_state = np.empty((R, WEIGHTS + n))
-        self._set("_joint_state", joint_state)
-        self._set("_region_state", region_state)
-        self._set("_wq_view", _readonly(joint_state[JOINT_WEIGHT]))
-        self._set("_ramps_view", _readonly(joint_state[RAMP]))
-        self._set("_distances_view", _readonly(region_state[:, DISTANCE]))
-        self._set("_region_damping_view", _readonly(region_state[:, DAMPING]))
-        self._set("_region_weights_view", _readonly(region_state[:, WEIGHTS:]))
-        self._set("_region_ramps_view", _readonly(region_state[:, SINGULAR_RAMP]))
-        self._set("_limit_damping_view", _readonly(joint_state[LIMIT_DAMPING]))
-        self._set("_limit_weights_view", _readonly(joint_state[LIMIT_WEIGHT]))
+        views = self._allocate(len(names), self._work_size())
+        views.joint_limits[0] = self.robot.lower
+        views.joint_limits[1] = self.robot.upper
+        views.joint_limits[2] = d0l
+        directional = 1.0 if self.directional_weights else 0.0
+        views.params[:7] = (alpha0, wq0s, wq0l, du, directional, alpha0l, du * rise)
+        self._fill(views)
+        js, rs = views.joint_state, views.region_state
+        self._set("_wq_view", _readonly(js[JOINT_WEIGHT]))
+        self._set("_ramps_view", _readonly(js[RAMP]))
+        self._set("_distances_view", _readonly(rs[:, DISTANCE]))
+        self._set("_region_damping_view", _readonly(rs[:, DAMPING]))
+        self._set("_region_weights_view", _readonly(rs[:, WEIGHTS:]))
+        self._set("_region_ramps_view", _readonly(rs[:, SINGULAR_RAMP]))
+        self._set("_limit_damping_view", _readonly(js[LIMIT_DAMPING]))
+        self._set("_limit_weights_view", _readonly(js[LIMIT_WEIGHT]))
         self.reset()
 
     def _prepare_regions(self) -> tuple[str, ...]:
-        """Set up the subclass's region arrays (the robot is checked by then); return the names."""
+        """Check the subclass's regions (the robot is checked by then); return their names."""
         raise NotImplementedError
+
+    def _work_size(self) -> int:
+        return 0
+
+    def _fill(self, views: SchemeViews) -> None:
+        """Write the subclass's geometry, table and constants into the new buffers."""
 
     @property
     def region_names(self) -> tuple[str, ...]:
@@ -445,17 +538,19 @@ class RampedScheme(SchemeBase):
         """
         if q is not None:
             self._q(q)
-        js = self._joint_state
-        js[0] = 1.0
-        js[1] = 0.0
-        js[2] = 1.0
-        js[3] = 1.0
-        rs = self._region_state
+        views = self._views
+        js = views.joint_state
+        js[RAMP] = 1.0
+        js[LIMIT_DAMPING] = 0.0
+        js[LIMIT_WEIGHT] = 1.0
+        js[JOINT_WEIGHT] = 1.0
+        rs = views.region_state
         rs[:, DISTANCE] = np.nan
         rs[:, DAMPING] = 0.0
         rs[:, SINGULAR_RAMP] = 1.0
         rs[:, PREVIOUS] = np.nan
         rs[:, WEIGHTS:] = 1.0
+        views.params[[P_DAMPING, P_CONDITIONING]] = 0.0
 
     @property
     def distances(self) -> FloatArray:
@@ -495,16 +590,6 @@ class RampedScheme(SchemeBase):
     def limit_weights(self) -> FloatArray:
         """(n,) each joint's weight w_ql of (26) at the last update."""
         return self._limit_weights_view
-
-    @property
-    def damping(self) -> float:
-        """The damping alpha of (28) at the last update, read off the regions' and ramps' damping.
-
-        Derived from the buffers the compiled update writes, so it is current whichever caller (the
-        scheme's ``update`` or a fused controller step) ran the update.
-        """
-        limit = float(self._joint_state[LIMIT_DAMPING].max(initial=0.0))
-        return max(limit, float(self._region_state[:, DAMPING].max(initial=0.0)))
 
     @property
     def joint_weights(self) -> FloatArray:

@@ -12,8 +12,7 @@ knows the joint limits. Each reports the measure that drives it in ``distances``
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -21,7 +20,9 @@ import numpy.typing as npt
 from robustik.errors import InvalidInput, InvalidParameter
 from robustik.model import Robot
 from robustik.schemes.base import UnitWeightScheme, check_damping, check_positive
+from robustik.schemes.kernel import CONDITION, CONSTANT, ERROR, MANIPULABILITY, P_EDGE, P_EXTRA
 from robustik.spatial import FloatArray
+from robustik.wdls import wdls_work_size
 
 __all__ = ["ChanLawrence", "Constant", "Mayorga", "NakamuraHanafusa", "Undamped", "manipulability"]
 
@@ -86,11 +87,10 @@ class NakamuraHanafusa(UnitWeightScheme):
 
     damping_max: float = 0.02
     manipulability_edge: float | None = None
-    _w0: float = field(init=False, repr=False)
+    _kind = MANIPULABILITY
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        check_damping(self.damping_max, "damping_max")
+    def _configure(self, params: FloatArray) -> None:
+        params[0] = check_damping(self.damping_max, "damping_max")
         if self.manipulability_edge is None:
             w, ratio = _typical_manipulability(self.robot)
             if not ratio > 1e-9:
@@ -102,10 +102,13 @@ class NakamuraHanafusa(UnitWeightScheme):
         else:
             w0 = check_positive(self.manipulability_edge, "manipulability_edge")
         self._set("manipulability_edge", w0)
-        self._set("_w0", w0)
+        params[P_EDGE] = w0
 
     def _measure_names(self) -> tuple[str, ...]:
         return ("manipulability",)
+
+    def _work_size(self) -> int:
+        return self._wx.shape[0] * self.robot.n
 
     def update(
         self,
@@ -131,11 +134,7 @@ class NakamuraHanafusa(UnitWeightScheme):
         Raises:
             InvalidInput: wrong shapes, NaN or inf.
         """
-        self._q(q)
-        w = manipulability(self._J(J))
-        w0 = self._w0
-        alpha = 0.0 if w >= w0 else self.damping_max * (1.0 - w / w0) ** 2
-        return self._record(w, alpha)
+        return self._measured(self._run(self._q(q), self._zeros, J=self._J(J)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,20 +182,21 @@ class Mayorga(UnitWeightScheme):
     damping_max: float = 0.02
     condition_bound: float = 1e5
     bound_factor: float | None = None
-    _unit: FloatArray = field(init=False, repr=False)
-    _m: float = field(init=False, repr=False)
+    _kind = CONDITION
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        check_damping(self.damping_max, "damping_max")
-        check_positive(self.condition_bound, "condition_bound")
+    def _configure(self, params: FloatArray) -> None:
+        params[0] = check_damping(self.damping_max, "damping_max")
+        params[P_EDGE] = check_positive(self.condition_bound, "condition_bound")
         m = float(self._wx.shape[0]) if self.bound_factor is None else self.bound_factor
         self._set("bound_factor", check_positive(m, "bound_factor"))
-        self._set("_m", self.bound_factor)
-        self._set("_unit", np.ones(self.robot.n))
+        params[P_EXTRA] = self.bound_factor
 
     def _measure_names(self) -> tuple[str, ...]:
         return ("condition_bound",)
+
+    def _work_size(self) -> int:
+        n = self.robot.n
+        return n + 3 + int(wdls_work_size(self._wx.shape[0], n))
 
     def update(
         self,
@@ -222,15 +222,7 @@ class Mayorga(UnitWeightScheme):
         Raises:
             InvalidInput: wrong shapes, NaN or inf.
         """
-        from robustik.wdls import ldl_measures
-
-        self._q(q)
-        Ja = self._J(J)
-        zeta, d_g, d_s = ldl_measures(Ja, self._wx, self._unit, self.damping)
-        ell = self._m * zeta**4 * d_g / d_s if d_s > 0.0 else math.inf
-        l0 = self.condition_bound
-        alpha = 0.0 if ell <= l0 else self.damping_max * min(1.0, (1.0 - ell / l0) ** 2)
-        return self._record(ell, alpha)
+        return self._measured(self._run(self._q(q), self._zeros, J=self._J(J)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -260,10 +252,10 @@ class ChanLawrence(UnitWeightScheme):
     """
 
     damping_gain: float = 1.0
+    _kind = ERROR
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        check_damping(self.damping_gain, "damping_gain")
+    def _configure(self, params: FloatArray) -> None:
+        params[0] = check_damping(self.damping_gain, "damping_gain")
 
     def _measure_names(self) -> tuple[str, ...]:
         return ("weighted_error",)
@@ -292,19 +284,19 @@ class ChanLawrence(UnitWeightScheme):
         Raises:
             InvalidInput: an error of the wrong shape, NaN or inf.
         """
-        self._q(q)
+        qa = self._q(q)
         wx = self._wx
         name, value = ("dx", dx) if error is None else ("error", error)
         try:
-            ea = np.asarray(value, dtype=np.float64)
+            ea = np.ascontiguousarray(value, dtype=np.float64)
         except (TypeError, ValueError) as exc:
             raise InvalidInput(f"{name} must be numeric, got {type(value).__name__}: {exc}") from None
         if ea.shape != wx.shape:
             raise InvalidInput(f"{name} must have shape {wx.shape}, got {ea.shape}")
-        e = float(np.linalg.norm(wx * ea))
-        if not math.isfinite(e):
+        alpha = self._run(qa, self._zeros, e=ea)
+        if not alpha >= 0.0:
             raise InvalidInput(f"{name} contains NaN or inf")
-        return self._record(e, self.damping_gain * e * e)
+        return alpha, self._ones
 
 
 @dataclass(frozen=True, eq=False)
@@ -321,12 +313,11 @@ class Constant(UnitWeightScheme):
         InvalidParameter: damping < 0.
     """
 
-    damping: float = 0.01
-    _constant: float = field(init=False, repr=False)
+    damping: float = 0.01  # type: ignore[assignment]
+    _kind = CONSTANT
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        self._set("_constant", check_damping(self.damping, "damping"))
+    def _configure(self, params: FloatArray) -> None:
+        params[0] = check_damping(self.damping, "damping")
 
     def update(
         self,
@@ -338,8 +329,8 @@ class Constant(UnitWeightScheme):
         error: npt.ArrayLike | None = None,
     ) -> tuple[float, FloatArray]:
         """``(damping, ones)``; q is checked, the rest unused."""
-        self._q(q)
-        return self._record(None, self._constant)
+        alpha = self._run(self._q(q), self._zeros)
+        return alpha, self._ones
 
 
 @dataclass(frozen=True, eq=False)
@@ -358,6 +349,11 @@ class Undamped(UnitWeightScheme):
         task_weights: (k,) task weights (keyword only); ``None`` for (30).
     """
 
+    _kind = CONSTANT
+
+    def _configure(self, params: FloatArray) -> None:
+        params[0] = 0.0
+
     def update(
         self,
         q: npt.ArrayLike,
@@ -368,5 +364,5 @@ class Undamped(UnitWeightScheme):
         error: npt.ArrayLike | None = None,
     ) -> tuple[float, FloatArray]:
         """``(0.0, ones)``; q is checked, the rest unused."""
-        self._q(q)
-        return self._record(None, 0.0)
+        alpha = self._run(self._q(q), self._zeros)
+        return alpha, self._ones

@@ -5,142 +5,31 @@ of (23) are direction-aware (``directional_weights``, see :mod:`robustik.schemes
 the damping at a joint limit (27) has its own alpha_0 (``limit_damping_max``), derived from the
 robot.
 
-One update is one compiled call (:func:`paper_step`): the kinematics kernel writes each joint's
-origin and axis, :func:`paper_update_into` evaluates every region's distance from them, applies (22)
-and (23) per region, advances the limit ramps (24)-(27) and combines everything by (28) and (29),
-writing into the scheme's own arrays. A fused compiled controller step that already has the joint
-axes (the kinematics kernel writes them in the same pass as the Jacobian) calls
-:func:`paper_update_into` directly with ``scheme.arrays``.
+One update walks the chain for each joint's origin and axis, then
+:func:`~robustik.schemes.kernel.paper_update_into` evaluates every region's distance from them,
+applies (22) and (23) per region, advances the limit ramps (24)-(27) and combines everything by
+(28) and (29), writing into the scheme's own buffers (:mod:`robustik.schemes.kernel`). The
+controller's compiled step, which has the joint axes from its own walk of the chain, makes the same
+call on ``scheme.kernel``.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
-import numba as nb
 import numpy as np
 import numpy.typing as npt
 
 from robustik.errors import InvalidInput, InvalidParameter
 from robustik.model.kinematics import chain_single
 from robustik.schemes.base import RampedScheme
-from robustik.schemes.equations import (
-    DISTANCE,
-    all_finite,
-    combine_into,
-    limit_ramps_into,
-    singular_region_into,
-)
-from robustik.schemes.regions import GIVEN, SingularityRegion, call_distance, encode_regions, region_distance
+from robustik.schemes.equations import DISTANCE
+from robustik.schemes.kernel import HEADER, REGIONS, SchemeViews, paper_update_into
+from robustik.schemes.regions import SingularityRegion, call_distance, encode_regions
 from robustik.spatial import FloatArray
 
-__all__ = ["Paper", "PaperArrays", "paper_step", "paper_update_into"]
-
-IntArray = npt.NDArray[np.int64]
-
-
-@nb.njit(cache=True)
-def paper_update_into(
-    A: FloatArray,
-    tip: FloatArray,
-    q: FloatArray,
-    dq_prev: FloatArray,
-    geometry: IntArray,
-    region_table: FloatArray,
-    region_state: FloatArray,
-    joint_limits: FloatArray,
-    joint_state: FloatArray,
-    params: FloatArray,
-) -> float:
-    """One update of the paper's scheme, (22)-(29), from the joint origins and axes; no allocation.
-
-    Args:
-        A: (n, 6) each joint's origin and unit axis in the base frame (the kinematics kernel's ``A``).
-        tip: (3,) the tip's origin in the base frame.
-        q: (n,) joint positions.
-        dq_prev: (n,) previous joint step (zeros on the first step).
-        geometry: (R, 4) int64 region encoding (see :mod:`robustik.schemes.regions`).
-        region_table: (R, 1 + n) edges and joint sets.
-        region_state: (R, 4 + n) written: distances, damping, the weights' ramps, the previous
-            distances and the weights (see :mod:`robustik.schemes.equations`); the distance of a
-            :data:`~robustik.schemes.regions.GIVEN` region is read from it.
-        joint_limits: (3, n) lower, upper, d0l.
-        joint_state: (4, n) ramps (read and written), limit damping and weights, and the joint
-            weights w_q (written).
-        params: (6,) alpha_0, w_q0s, w_q0l, delta u, directional (1.0 or 0.0), alpha_0 at a limit.
-
-    Returns:
-        alpha of (28), or NaN (nothing meaningful written) when q or dq_prev holds NaN or inf.
-    """
-    if not all_finite(q) or not all_finite(dq_prev):
-        return math.nan
-    for r in range(geometry.shape[0]):
-        if geometry[r, 0] == GIVEN:
-            d = region_state[r, DISTANCE]
-        else:
-            d = region_distance(geometry[r], A, tip)
-        singular_region_into(d, region_table[r, 0], region_table[r, 1:], params, region_state[r])
-    limit_ramps_into(q, dq_prev, joint_limits, joint_state, params[5], params[2], params[3], params[6])
-    return combine_into(region_state, joint_state)
-
-
-@nb.njit(cache=True)
-def paper_step(
-    frames: FloatArray,
-    q: FloatArray,
-    dq_prev: FloatArray,
-    geometry: IntArray,
-    region_table: FloatArray,
-    region_state: FloatArray,
-    joint_limits: FloatArray,
-    joint_state: FloatArray,
-    params: FloatArray,
-    T: FloatArray,
-    A: FloatArray,
-) -> float:
-    """Kinematics (joint axes only) then :func:`paper_update_into`, in one compiled call.
-
-    Args:
-        frames: The robot's normalised chain (``Robot._frames``, see :mod:`robustik.model.kinematics`).
-        q: (n,) joint positions.
-        dq_prev: (n,) previous joint step.
-        geometry: As for :func:`paper_update_into`.
-        region_table: As for :func:`paper_update_into`.
-        region_state: As for :func:`paper_update_into`.
-        joint_limits: As for :func:`paper_update_into`.
-        joint_state: As for :func:`paper_update_into`.
-        params: As for :func:`paper_update_into`.
-        T: (4, 4) work array, receives the tip pose.
-        A: (n, 6) work array, receives the joint origins and axes.
-
-    Returns:
-        alpha, or NaN when q or dq_prev holds NaN or inf.
-    """
-    # A (4, 0) view of T: the kernel skips the Jacobian (its width is not n).
-    if chain_single(frames, q, T, T[:, :0], A):
-        return math.nan
-    return paper_update_into(
-        A, T[:3, 3], q, dq_prev, geometry, region_table, region_state, joint_limits, joint_state, params
-    )
-
-
-class PaperArrays(NamedTuple):
-    """The arrays a compiled caller passes to :func:`paper_update_into` after ``A, tip, q, dq_prev``.
-
-    They are the scheme's own buffers: the kernel writes ``region_state`` and ``joint_state``. A
-    region whose distance is a Python callable (kind GIVEN) needs its distance stored in
-    ``region_state[r, 0]`` before each call.
-    """
-
-    geometry: IntArray
-    region_table: FloatArray
-    region_state: FloatArray
-    joint_limits: FloatArray
-    joint_state: FloatArray
-    params: FloatArray
+__all__ = ["Paper", "paper_update_into"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -254,13 +143,12 @@ class Paper(RampedScheme):
     """
 
     regions: Sequence[SingularityRegion] | None = None
-    _geometry: IntArray = field(init=False, repr=False)
-    _table: FloatArray = field(init=False, repr=False)
+    _encoded: tuple[npt.NDArray[np.int64], FloatArray] = field(init=False, repr=False)
     _callables: tuple[tuple[int, SingularityRegion], ...] = field(init=False, repr=False)
     _T: FloatArray = field(init=False, repr=False)
     _A: FloatArray = field(init=False, repr=False)
     _frames: FloatArray = field(init=False, repr=False)
-    _kernel_arrays: PaperArrays = field(init=False, repr=False)
+    _kind = REGIONS
 
     def _prepare_regions(self) -> tuple[str, ...]:
         regions = self.regions
@@ -277,39 +165,33 @@ class Paper(RampedScheme):
         names = [r.name for r in regions]
         if len(set(names)) != len(names):
             raise InvalidParameter(f"region names must be unique, got {names}")
-        geometry, table = encode_regions(regions, self.robot.n)
+        self._set("_encoded", encode_regions(regions, self.robot.n))
         self._set("regions", regions)
-        self._set("_geometry", geometry)
-        self._set("_table", table)
         self._set("_callables", tuple((r, reg) for r, reg in enumerate(regions) if not reg.compiled))
         self._set("_T", np.empty((4, 4)))
         self._set("_A", np.empty((self.robot.n, 6)))
         self._set("_frames", self.robot._frames)
         return tuple(names)
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        self._set(
-            "_kernel_arrays",
-            PaperArrays(
-                self._geometry,
-                self._table,
-                self._region_state,
-                self._limits,
-                self._joint_state,
-                self._params,
-            ),
-        )
+    def _fill(self, views: SchemeViews) -> None:
+        geometry, table = self._encoded
+        self._ints[HEADER:] = geometry.reshape(-1)
+        views.table[:] = table
 
     @property
-    def arrays(self) -> PaperArrays:
-        """The scheme's buffers, for a compiled caller of :func:`paper_update_into`."""
-        return self._kernel_arrays
+    def callables(self) -> tuple[tuple[int, SingularityRegion], ...]:
+        """The regions whose distance is a Python callable, with their row: ``(r, region)``.
 
-    @property
-    def compiled_only(self) -> bool:
-        """Whether every region's distance is a compiled primitive (no Python callable)."""
-        return not self._callables
+        A compiled caller of the update stores ``region.distance(q)`` in ``region_state[r, 0]``
+        before each call (see :func:`robustik.schemes.regions.call_distance`).
+        """
+        return self._callables
+
+    def set_callable_distances(self, q: FloatArray) -> None:
+        """Evaluate the Python-callable regions at ``q`` into the state (before a compiled update)."""
+        rs = self._views.region_state
+        for r, region in self._callables:
+            rs[r, DISTANCE] = call_distance(region, q)
 
     def update(
         self,
@@ -341,22 +223,11 @@ class Paper(RampedScheme):
         """
         qa = self._q(q)
         dqa = self._dq(dq_prev)
-        rs = self._region_state
-        for r, region in self._callables:
-            rs[r, DISTANCE] = call_distance(region, qa)
-        alpha = paper_step(
-            self._frames,
-            qa,
-            dqa,
-            self._geometry,
-            self._table,
-            rs,
-            self._limits,
-            self._joint_state,
-            self._params,
-            self._T,
-            self._A,
-        )
+        self.set_callable_distances(qa)
+        T, A = self._T, self._A
+        alpha = float("nan")
+        if not chain_single(self._frames, qa, T, T[:, :0], A):  # a (4, 0) J: no Jacobian
+            alpha = self._run(qa, dqa, A=A, tip=T[:3, 3])
         if not alpha >= 0.0:
             what = "q" if not np.all(np.isfinite(qa)) else "dq_prev"
             raise InvalidInput(f"{what} contains NaN or inf")

@@ -11,18 +11,28 @@ Jacobi, :func:`jacobi_svd_into`, accurate for the small singular values that mat
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 import numpy.typing as npt
 
 from robustik.errors import InvalidInput, InvalidParameter
 from robustik.model import Robot
 from robustik.schemes.base import RampedScheme, check_positive
-from robustik.schemes.equations import all_finite, combine_into, limit_ramps_into, singular_region_into
+from robustik.schemes.kernel import (
+    P_EDGE,
+    P_EXTRA,
+    SINGULAR_VALUES,
+    SchemeViews,
+    jacobi_svd_into,
+    singular_values_update_into,
+    singular_values_work_size,
+)
 from robustik.spatial import FloatArray
+
+# Configurations sampled (with a fixed seed) for the robot's typical singular values.
+_SAMPLES = 256
+_SEED = 0
 
 __all__ = [
     "SingularValues",
@@ -31,156 +41,6 @@ __all__ = [
     "singular_values_work_size",
     "typical_singular_values",
 ]
-
-# Configurations sampled (with a fixed seed) for the robot's typical singular values.
-_SAMPLES = 256
-_SEED = 0
-# One-sided Jacobi: a pair of columns counts as orthogonal below this relative inner product, and
-# the sweeps stop after this many (a 6 x 7 matrix needs 5 to 8).
-_ORTHOGONAL = 1e-15
-_MAX_SWEEPS = 40
-# Relative to ||G||_F^2, the squared norm of a column that is zero to working precision (eps^2 / 100).
-_NEGLIGIBLE = 1e-34
-
-
-@nb.njit(cache=True, inline="always")
-def jacobi_svd_into(G: FloatArray, V: FloatArray, s: FloatArray) -> int:
-    """Singular values and right singular vectors of G (k, n) by one-sided Jacobi; no allocation.
-
-    Plane rotations applied on the right make the columns of ``G V`` mutually orthogonal (Hestenes'
-    method); their norms are then the singular values and V holds the right singular vectors. The
-    method is accurate to a small multiple of the unit roundoff relative to each singular value, small
-    ones included, which is what a distance from a singularity needs.
-
-    Args:
-        G: (k, n) matrix, overwritten by ``G V`` (columns ``sigma_j u_j``).
-        V: (n, n) receives the right singular vectors as columns.
-        s: (n,) receives the column norms ``sigma_j``, unsorted (n - k of them are 0 when n > k).
-
-    Returns:
-        The number of sweeps (``_MAX_SWEEPS + 1`` if it did not converge, which does not happen for
-        finite input).
-    """
-    k, n = G.shape
-    for i in range(n):
-        for j in range(n):
-            V[i, j] = 0.0
-        V[i, i] = 1.0
-    # A column whose squared norm is below this is zero to working precision: leave it alone (else
-    # the rotations of an exact null column chase denormals).
-    frob2 = 0.0
-    for i in range(k):
-        for j in range(n):
-            frob2 += G[i, j] * G[i, j]
-    negligible = _NEGLIGIBLE * frob2
-    sweeps = 0
-    while sweeps <= _MAX_SWEEPS:
-        sweeps += 1
-        rotated = False
-        for p in range(n - 1):
-            for r in range(p + 1, n):
-                a = 0.0
-                b = 0.0
-                g = 0.0
-                for i in range(k):
-                    a += G[i, p] * G[i, p]
-                    b += G[i, r] * G[i, r]
-                    g += G[i, p] * G[i, r]
-                if a <= negligible or b <= negligible or abs(g) <= _ORTHOGONAL * math.sqrt(a) * math.sqrt(b):
-                    continue
-                rotated = True
-                zeta = (b - a) / (2.0 * g)
-                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.hypot(1.0, zeta))
-                c = 1.0 / math.sqrt(1.0 + t * t)
-                sn = c * t
-                for i in range(k):
-                    x = G[i, p]
-                    y = G[i, r]
-                    G[i, p] = c * x - sn * y
-                    G[i, r] = sn * x + c * y
-                for i in range(n):
-                    x = V[i, p]
-                    y = V[i, r]
-                    V[i, p] = c * x - sn * y
-                    V[i, r] = sn * x + c * y
-        if not rotated:
-            break
-    for j in range(n):
-        a = 0.0
-        for i in range(k):
-            a += G[i, j] * G[i, j]
-        s[j] = math.sqrt(a)
-    return sweeps
-
-
-@nb.njit(cache=True)
-def singular_values_work_size(k: int, n: int) -> int:
-    """Length of the ``work`` buffer of :func:`singular_values_update_into`: ``k n + n n + 2 n``."""
-    return k * n + n * n + 2 * n
-
-
-@nb.njit(cache=True)
-def singular_values_update_into(
-    J: FloatArray,
-    wx: FloatArray,
-    q: FloatArray,
-    dq_prev: FloatArray,
-    edge: float,
-    threshold: float,
-    work: FloatArray,
-    region_state: FloatArray,
-    joint_limits: FloatArray,
-    joint_state: FloatArray,
-    params: FloatArray,
-) -> float:
-    """One update of :class:`SingularValues`: the SVD of W_x J, (22)-(23) per singular value, (24)-(29).
-
-    Allocates nothing: the SVD (:func:`jacobi_svd_into`) works in ``work``. Region r (row r of
-    ``region_state``) is the r-th largest singular value.
-
-    Args:
-        J: (k, n) task Jacobian.
-        wx: (k,) task weights.
-        q: (n,) joint positions.
-        dq_prev: (n,) previous joint step.
-        edge: sigma_0, the edge of every region.
-        threshold: The component threshold t: joint i belongs to region r with membership
-            ``clip(2 |v_ri| / t - 1, 0, 1)`` (0 up to t/2, 1 from t on).
-        work: At least :func:`singular_values_work_size` ``(k, n)`` float64 entries.
-        region_state: (min(k, n), 4 + n) written (see :mod:`robustik.schemes.equations`).
-        joint_limits: (3, n) lower, upper, d0l.
-        joint_state: (4, n) ramps (read and written), limit terms and w_q (written).
-        params: (6,) alpha_0, w_q0s, w_q0l, delta u, directional (1.0 or 0.0), alpha_0 at a limit.
-
-    Returns:
-        alpha of (28), or NaN when J, q or dq_prev holds NaN or inf (nothing meaningful written).
-    """
-    if not all_finite(q) or not all_finite(dq_prev):
-        return math.nan
-    k, n = J.shape
-    G = work[: k * n].reshape((k, n))
-    V = work[k * n : k * n + n * n].reshape((n, n))
-    s = work[k * n + n * n : k * n + n * n + n]
-    membership = work[k * n + n * n + n : k * n + n * n + 2 * n]
-    for i in range(k):
-        for j in range(n):
-            x = wx[i] * J[i, j]
-            if not math.isfinite(x):
-                return math.nan
-            G[i, j] = x
-    jacobi_svd_into(G, V, s)
-    # Region r takes the r-th largest singular value; a used column is marked with -1.
-    for r in range(region_state.shape[0]):
-        best = 0
-        for j in range(1, n):
-            if s[j] > s[best]:
-                best = j
-        for i in range(n):
-            membership[i] = min(1.0, max(0.0, 2.0 * abs(V[i, best]) / threshold - 1.0))
-        singular_region_into(s[best], edge, membership, params, region_state[r])
-        s[best] = -1.0
-    limit_ramps_into(q, dq_prev, joint_limits, joint_state, params[5], params[2], params[3], params[6])
-    return combine_into(region_state, joint_state)
 
 
 def typical_singular_values(robot: Robot, wx: FloatArray) -> FloatArray:
@@ -249,8 +109,7 @@ class SingularValues(RampedScheme):
     edge: float | None = None
     edge_ratio: float = 0.05
     component_threshold: float = 0.3
-    _work: FloatArray = field(init=False, repr=False)
-    _edge: float = field(init=False, repr=False)
+    _kind = SINGULAR_VALUES
 
     def _prepare_regions(self) -> tuple[str, ...]:
         k = self._wx.shape[0]
@@ -266,9 +125,15 @@ class SingularValues(RampedScheme):
         if not (0.0 < t <= 1.0):
             raise InvalidParameter(f"component_threshold must be in (0, 1], got {self.component_threshold}")
         self._set("edge", edge)
-        self._set("_edge", edge)
-        self._set("_work", np.empty(singular_values_work_size(k, n)))
+        self._set("component_threshold", t)
         return tuple(f"sigma_{r + 1}" for r in range(min(k, n)))
+
+    def _work_size(self) -> int:
+        return int(singular_values_work_size(self._wx.shape[0], self.robot.n))
+
+    def _fill(self, views: SchemeViews) -> None:
+        views.params[P_EDGE] = self.edge
+        views.params[P_EXTRA] = self.component_threshold
 
     def update(
         self,
@@ -297,19 +162,7 @@ class SingularValues(RampedScheme):
         qa = self._q(q)
         dqa = self._dq(dq_prev)
         Ja = self._J(J, check_finite=False)  # the kernel checks
-        alpha = singular_values_update_into(
-            Ja,
-            self._wx,
-            qa,
-            dqa,
-            self._edge,
-            self.component_threshold,
-            self._work,
-            self._region_state,
-            self._limits,
-            self._joint_state,
-            self._params,
-        )
+        alpha = self._run(qa, dqa, J=Ja)
         if not alpha >= 0.0:
             bad = [name for name, a in (("q", qa), ("dq_prev", dqa), ("J", Ja)) if not np.all(np.isfinite(a))]
             raise InvalidInput(f"{', '.join(bad)} contains NaN or inf")

@@ -1,0 +1,613 @@
+r"""One control step, compiled, in named stages over named state.
+
+:func:`control_cycle` is the whole step in one compiled call, for every scheme:
+
+1. **command**: check the commanded pose (:func:`~robustik.controller.task.check_command`);
+2. **kinematics**: the tip pose, the Jacobian and the joint axes at q, in one walk of the chain;
+3. **task**: the pose error and the bounded task step (:func:`~robustik.controller.task.task_step`),
+   and the estimate of the command's velocity;
+4. **scheme**: the damping and the joint weights
+   (:func:`~robustik.schemes.kernel.scheme_update_into`);
+5. **bounds**: each joint's interval for its step (:mod:`robustik.controller.bounds`);
+6. **solve**: the weighted cost (17) minimised over the box (:mod:`robustik.controller.lsq`),
+   with the correction of an old error budgeted and braked first; or, for the paper's literal
+   method, (17) solved once and scaled uniformly to the speed limits;
+7. **redundancy**: a secondary objective in the null space of the free joints
+   (:mod:`robustik.controller.redundancy`);
+8. **refine**: more Newton steps within the same cycle while the step is exact (undamped and no
+   joint held at a bound), towards the command or the cycle's intermediate reference;
+9. **guard**: the command is clipped into the limits (rounding only: the bounds already keep it
+   there) and never NaN;
+10. **commit**: q, the steps and the command become the state; a rejected command commits nothing.
+
+The three buffers are named views (:class:`State`, :class:`Scratch`, :class:`Params`) over flat
+arrays the controller owns: the state is what one cycle carries to the next, the scratch is the
+cycle's work (never read by the next), the parameters are constants.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+import numpy.typing as npt
+
+from robustik.controller.bounds import RELAXED_ACCELERATION, step_bounds_into
+from robustik.controller.lsq import AT_LOWER, AT_UPPER, FIXED, bounded_lsq_into, lsq_work_size
+from robustik.controller.redundancy import (
+    NO_OBJECTIVE,
+    null_space_step_into,
+    null_work_size,
+    objective_gradient_into,
+)
+from robustik.controller.task import (
+    NONFINITE_STATE,
+    OK,
+    budget_and_brake,
+    check_command,
+    command_motion_into,
+    reference_into,
+    task_step,
+)
+from robustik.model.kinematics import _chain
+from robustik.schemes.equations import JOINT_WEIGHT
+from robustik.schemes.kernel import P_CONDITIONING, scheme_update_into, scheme_views
+from robustik.spatial import FloatArray, pose_error_into
+from robustik.wdls import wdls_into, wdls_work_size
+
+__all__ = [
+    "ACCEL_LIMITED",
+    "HELD",
+    "LIMIT_CLAMPED",
+    "SETTINGS",
+    "SOLVER_FLOOR",
+    "SPEED_LIMITED",
+    "TASK_BOUNDED",
+    "Params",
+    "Scratch",
+    "State",
+    "control_cycle",
+    "int_scratch_size",
+    "params_size",
+    "params_views",
+    "scratch_size",
+    "scratch_views",
+    "state_size",
+    "state_views",
+]
+
+IntArray = npt.NDArray[np.int64]
+
+# Flags of a step (bits of the record's ``flags``).
+SPEED_LIMITED = 1
+"""A joint's step was held at its speed bound (or, literal method, the step was scaled to it)."""
+LIMIT_CLAMPED = 2
+"""A joint's step was held by its limit (the braking bound), or clipped at it."""
+TASK_BOUNDED = 4
+"""The task step was shortened: by the task-speed bounds, or the correction's budget or braking."""
+SOLVER_FLOOR = 8
+"""A factorisation fell back to the damping floor (exactly singular)."""
+HELD = 16
+"""Nothing finite came out of the solve: the arm held its position."""
+ACCEL_LIMITED = 32
+"""A joint's step was held at its acceleration bound."""
+
+# Which bound an interval's end came from (int scratch ``which``), by joint and side.
+_BY_SPEED = 1
+_BY_ACCELERATION = 2
+_BY_LIMIT = 3
+
+_REFINE_TOL = 1e-14  # stop refining below this pose error [m or rad]
+
+# --- settings: constants of the controller, by slot --------------------------------------------
+S_MAX_POS = 0  # [m] the task step's position bound per cycle
+S_MAX_ROT = 1  # [rad] its rotation bound per cycle
+S_REFINE = 2  # Newton steps allowed after the solve
+S_BUDGET = 3  # the correction budget, a fraction of the speed limits (0: none)
+S_BRAKE = 4  # 2 dt / brake_time (0: no braking)
+S_BOUNDED = 5  # 1: the bounded solve; 0: the paper's literal solve and uniform scaling
+S_OBJECTIVE = 6  # the redundancy objective (robustik.controller.redundancy)
+S_GAIN = 7  # its gain times dt
+S_MARGIN = 8  # the limit barrier's width [rad or m]
+S_VELOCITY_FILTER = 9  # dt / tau of the command velocity's low-pass filter
+S_RATE = 10  # [Hz] the control rate, 1 / dt
+SETTINGS = 16
+"""Entries of ``Params.settings``."""
+
+# --- out: what the last cycle did, by slot ------------------------------------------------------
+O_DAMPING = 0
+O_REFINED = 1
+O_FLAGS = 2
+O_SPLIT = 3
+O_SOLVES = 4
+O_NULL = 5
+OUT = 8
+
+# --- memory: scalars carried from one cycle to the next ----------------------------------------
+M_HAS_COMMAND = 0
+M_LEFT_ERROR = 1
+MEMORY = 4
+
+
+class State(NamedTuple):
+    """What one cycle carries to the next (written only when a step commits).
+
+    Attributes:
+        q: (n,) the joint command.
+        dq: (n,) the step applied.
+        dq_requested: (n,) the solve's step before the guard (the ramps read its signs).
+        command: (4, 4) the previous command.
+        memory: (4,) whether there is a previous command, whether the last step left an error.
+        posture: (n,) the posture objective's reference (the configuration of the last reset).
+        velocity: (6,) the command's velocity estimate [m/s; rad/s], low-pass filtered.
+    """
+
+    q: FloatArray
+    dq: FloatArray
+    dq_requested: FloatArray
+    command: FloatArray
+    memory: FloatArray
+    posture: FloatArray
+    velocity: FloatArray
+
+
+class Scratch(NamedTuple):
+    """The work of one cycle (never read by the next)."""
+
+    T: FloatArray  # (4, 4) the tip pose at q
+    J: FloatArray  # (6, n) the Jacobian at q
+    A: FloatArray  # (n, 6) the joint origins and axes at q
+    e: FloatArray  # (6,) the pose error
+    f: FloatArray  # (6,) the command's motion over the cycle
+    fb: FloatArray  # (6,) f bounded (when the task step is split)
+    dx: FloatArray  # (6,) the task step
+    dq_f: FloatArray  # (n,) the joint step of f' alone
+    q_next: FloatArray  # (n,) the new q before it commits
+    dq: FloatArray  # (n,) the new step
+    dq_requested: FloatArray  # (n,) the solve's step
+    lo: FloatArray  # (n,) the step bounds
+    hi: FloatArray
+    zlo: FloatArray  # (n,) the bounds of the scaled step z = dq / wq
+    zhi: FloatArray
+    z: FloatArray
+    G: FloatArray  # (6, n) the weighted Jacobian Wx J Wq
+    b: FloatArray  # (6,) Wx dx
+    grad: FloatArray  # (n,) the redundancy objective's gradient
+    direction: FloatArray  # (n,) the null-space step
+    extra: FloatArray  # (n,) a refinement step
+    Tr: FloatArray  # (4, 4) the cycle's intermediate reference pose
+    e2: FloatArray  # (6,) the refinement's error
+    out: FloatArray  # (OUT,) what the cycle did
+    wdls_work: FloatArray
+    lsq_work: FloatArray
+    null_work: FloatArray
+
+
+class Params(NamedTuple):
+    """The controller's constants."""
+
+    lower: FloatArray  # (n,) joint limits
+    upper: FloatArray
+    max_step: FloatArray  # (n,) speed limits times dt
+    max_change: FloatArray  # (n,) acceleration limits times dt^2 (inf: none)
+    wx: FloatArray  # (6,) task weights
+    settings: FloatArray  # (SETTINGS,)
+
+
+def state_size(n: int) -> int:
+    """Length of the state buffer for n joints."""
+    return 4 * n + 16 + MEMORY + 6
+
+
+def scratch_size(n: int) -> int:
+    """Length of the scratch buffer for n joints."""
+    work = wdls_work_size(6, n) + lsq_work_size(6, n) + null_work_size(6, n)
+    return 16 * 2 + 6 * n * 3 + 6 * 6 + 13 * n + OUT + work
+
+
+def params_size(n: int) -> int:
+    """Length of the parameter buffer for n joints."""
+    return 4 * n + 6 + SETTINGS
+
+
+def int_scratch_size(n: int) -> int:
+    """Length of the int64 scratch: the solve's variable states, an index, which bound holds each joint."""
+    return 4 * n
+
+
+@nb.njit(cache=True, inline="always")
+def state_views(buffer: FloatArray, n: int) -> State:
+    """The named views of a state buffer."""
+    o = 0
+    q = buffer[o : o + n]
+    dq = buffer[o + n : o + 2 * n]
+    dq_req = buffer[o + 2 * n : o + 3 * n]
+    o += 3 * n
+    command = buffer[o : o + 16].reshape((4, 4))
+    o += 16
+    memory = buffer[o : o + MEMORY]
+    o += MEMORY
+    posture = buffer[o : o + n]
+    o += n
+    velocity = buffer[o : o + 6]
+    return State(q, dq, dq_req, command, memory, posture, velocity)
+
+
+@nb.njit(cache=True, inline="always")
+def scratch_views(buffer: FloatArray, n: int) -> Scratch:
+    """The named views of a scratch buffer."""
+    o = 0
+    T = buffer[o : o + 16].reshape((4, 4))
+    o += 16
+    Tr = buffer[o : o + 16].reshape((4, 4))
+    o += 16
+    J = buffer[o : o + 6 * n].reshape((6, n))
+    o += 6 * n
+    A = buffer[o : o + 6 * n].reshape((n, 6))
+    o += 6 * n
+    G = buffer[o : o + 6 * n].reshape((6, n))
+    o += 6 * n
+    e = buffer[o : o + 6]
+    f = buffer[o + 6 : o + 12]
+    fb = buffer[o + 12 : o + 18]
+    dx = buffer[o + 18 : o + 24]
+    b = buffer[o + 24 : o + 30]
+    e2 = buffer[o + 30 : o + 36]
+    o += 36
+    vecs = buffer[o : o + 13 * n].reshape((13, n))
+    o += 13 * n
+    out = buffer[o : o + OUT]
+    o += OUT
+    w1 = wdls_work_size(6, n)
+    w2 = lsq_work_size(6, n)
+    wdls_work = buffer[o : o + w1]
+    lsq_work = buffer[o + w1 : o + w1 + w2]
+    null_work = buffer[o + w1 + w2 : o + w1 + w2 + null_work_size(6, n)]
+    return Scratch(
+        T, J, A, e, f, fb, dx, vecs[0], vecs[1], vecs[2], vecs[3], vecs[4], vecs[5], vecs[6], vecs[7],
+        vecs[8], G, b, vecs[9], vecs[10], vecs[11], Tr, e2, out, wdls_work, lsq_work, null_work,
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, inline="always")
+def params_views(buffer: FloatArray, n: int) -> Params:
+    """The named views of a parameter buffer."""
+    return Params(
+        buffer[:n], buffer[n : 2 * n], buffer[2 * n : 3 * n], buffer[3 * n : 4 * n],
+        buffer[4 * n : 4 * n + 6], buffer[4 * n + 6 : 4 * n + 6 + SETTINGS],
+    )  # fmt: skip
+
+
+# --- stages ---------------------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, inline="always")
+def _task_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params) -> int:
+    """Pose error, command motion, velocity estimate, task step; the flags so far."""
+    pose_error_into(Tt, sc.T, sc.e)
+    has = st.memory[M_HAS_COMMAND] != 0.0
+    command_motion_into(Tt, st.command, has, sc.f)
+    s = pr.settings
+    shortened, split = task_step(
+        sc.e, sc.f, st.memory[M_LEFT_ERROR] != 0.0, s[S_MAX_POS], s[S_MAX_ROT], sc.fb, sc.dx
+    )
+    sc.out[O_SPLIT] = 1.0 if split else 0.0
+    return TASK_BOUNDED if shortened else 0
+
+
+@nb.njit(cache=True, inline="always")
+def _bounds_stage(st: State, sc: Scratch, pr: Params, which: IntArray) -> int:
+    """Each joint's step interval, and which bound made each end (``which``: lower ends, then upper)."""
+    n = st.q.shape[0]
+    flags = step_bounds_into(st.q, st.dq, pr.lower, pr.upper, pr.max_step, pr.max_change, sc.lo, sc.hi)
+    for i in range(n):
+        v = pr.max_step[i]
+        a = pr.max_change[i]
+        which[i] = (
+            _BY_SPEED if sc.lo[i] <= -v else (_BY_ACCELERATION if sc.lo[i] <= st.dq[i] - a else _BY_LIMIT)
+        )
+        which[n + i] = (
+            _BY_SPEED if sc.hi[i] >= v else (_BY_ACCELERATION if sc.hi[i] >= st.dq[i] + a else _BY_LIMIT)
+        )
+    return ACCEL_LIMITED if flags & RELAXED_ACCELERATION else 0
+
+
+@nb.njit(cache=True, inline="always")
+def _unbounded_solve(sc: Scratch, pr: Params, wq: FloatArray, damping: float, st: State) -> int:
+    """(17) without bounds into ``sc.dq_requested``, the correction budgeted and braked; flags."""
+    flags = 0
+    n = wq.shape[0]
+    code = wdls_into(sc.J, sc.dx, pr.wx, wq, damping, sc.extra, False, sc.dq_requested, sc.wdls_work)
+    if code < 0:
+        for i in range(n):
+            sc.dq_requested[i] = math.nan
+        return HELD
+    if code == 1:
+        flags |= SOLVER_FLOOR
+    s = pr.settings
+    budget = s[S_BUDGET]
+    brake = s[S_BRAKE] if sc.out[O_SPLIT] != 0.0 else 0.0
+    if sc.out[O_SPLIT] != 0.0 and (budget > 0.0 or brake > 0.0):
+        if budget_and_brake(
+            sc.e, sc.dx, sc.fb, sc.dq_f, pr.wx, wq, sc.dq_requested, pr.max_step, sc.wdls_work, budget, brake
+        ):
+            flags |= TASK_BOUNDED
+    return flags
+
+
+@nb.njit(cache=True, inline="always")
+def _bounded_solve(
+    sc: Scratch, pr: Params, wq: FloatArray, damping: float, state: IntArray, index: IntArray
+) -> int:
+    """The weighted cost (17) minimised over the box, into ``sc.z`` and ``sc.dq_requested``; flags."""
+    n = wq.shape[0]
+    for i in range(6):
+        w = pr.wx[i]
+        sc.b[i] = w * sc.dx[i]
+        for j in range(n):
+            sc.G[i, j] = w * sc.J[i, j] * wq[j]
+    for j in range(n):
+        sc.zlo[j] = sc.lo[j] / wq[j]
+        sc.zhi[j] = sc.hi[j] / wq[j]
+    solves = bounded_lsq_into(sc.G, sc.b, damping, sc.zlo, sc.zhi, sc.z, state, index, sc.lsq_work)
+    sc.out[O_SOLVES] = solves
+    if solves < 0:
+        for j in range(n):
+            sc.dq_requested[j] = math.nan
+        return HELD
+    for j in range(n):
+        sc.dq_requested[j] = wq[j] * sc.z[j]
+    return 0
+
+
+@nb.njit(cache=True, inline="always")
+def _redundancy_stage(
+    st: State, sc: Scratch, pr: Params, wq: FloatArray, state: IntArray, index: IntArray
+) -> None:
+    """The secondary objective's step in the null space of the free joints (bounded solve only)."""
+    s = pr.settings
+    kind = int(s[S_OBJECTIVE])
+    sc.out[O_NULL] = 0.0
+    if kind == NO_OBJECTIVE:
+        return
+    n = wq.shape[0]
+    if n <= 6:
+        return
+    objective_gradient_into(kind, st.q, st.posture, pr.lower, pr.upper, s[S_MARGIN], sc.grad)
+    for j in range(n):
+        sc.grad[j] *= wq[j]
+    t = null_space_step_into(
+        sc.G, state, sc.grad, s[S_GAIN], sc.z, sc.zlo, sc.zhi, sc.direction, index, sc.null_work
+    )
+    sc.out[O_NULL] = t
+    if t > 0.0:
+        for j in range(n):
+            sc.dq_requested[j] = wq[j] * sc.z[j]
+
+
+@nb.njit(cache=True, inline="always")
+def _scale_stage(st: State, sc: Scratch, pr: Params) -> int:
+    """The paper's literal safety: the step scaled uniformly to the speed limits; flags."""
+    n = st.q.shape[0]
+    scale = 1.0
+    for i in range(n):
+        ratio = abs(sc.dq_requested[i]) / pr.max_step[i]
+        if ratio > scale:
+            scale = ratio
+    for i in range(n):
+        sc.dq[i] = sc.dq_requested[i] / scale
+    return SPEED_LIMITED if scale > 1.0 else 0
+
+
+@nb.njit(cache=True, inline="always")
+def _refine_stage(
+    frames: FloatArray, Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatArray
+) -> int:
+    """Newton steps within the cycle while the step is exact; the number taken.
+
+    ``sc.dq`` is the step so far; a refinement is kept only when the whole step stays within the
+    box (bounded solve) or within the speed limits (literal method) and inside the joint limits.
+    """
+    n = st.q.shape[0]
+    refine = int(pr.settings[S_REFINE])
+    if refine <= 0:
+        return 0
+    target = Tt
+    if sc.out[O_SPLIT] != 0.0 or int(sc.out[O_FLAGS]) & TASK_BOUNDED:
+        reference_into(sc.T, sc.dx, sc.Tr)
+        target = sc.Tr
+    bounded = pr.settings[S_BOUNDED] != 0.0
+    refined = 0
+    A0 = sc.A[:0]  # the refinement needs no joint axes
+    for i in range(n):
+        sc.q_next[i] = st.q[i] + sc.dq[i]
+    while refined < refine:
+        if _chain(frames, sc.q_next, sc.T, sc.J, A0):
+            break
+        pose_error_into(target, sc.T, sc.e2)
+        err = 0.0
+        for i in range(6):
+            err = max(err, abs(sc.e2[i]))
+        if err < _REFINE_TOL:
+            break
+        if wdls_into(sc.J, sc.e2, pr.wx, wq, 0.0, sc.extra, False, sc.extra, sc.wdls_work) != 0:
+            break
+        ok = True
+        for i in range(n):
+            total = sc.dq[i] + sc.extra[i]
+            lo = sc.lo[i] if bounded else -pr.max_step[i]
+            hi = sc.hi[i] if bounded else pr.max_step[i]
+            if not (lo <= total <= hi and pr.lower[i] <= st.q[i] + total <= pr.upper[i]):
+                ok = False
+        if not ok:
+            break
+        for i in range(n):
+            sc.dq[i] += sc.extra[i]
+            sc.q_next[i] = st.q[i] + sc.dq[i]
+        refined += 1
+    return refined
+
+
+@nb.njit(cache=True, inline="always")
+def _guard_stage(st: State, sc: Scratch, pr: Params) -> int:
+    """The command clipped into the limits and never NaN: ``sc.q_next``, ``sc.dq``; flags."""
+    n = st.q.shape[0]
+    flags = 0
+    for i in range(n):
+        if not math.isfinite(sc.dq[i]):
+            for k in range(n):
+                sc.q_next[k] = st.q[k]
+                sc.dq[k] = 0.0
+                sc.dq_requested[k] = 0.0  # nothing finite was requested; the ramps must not read NaN
+            return HELD
+    for i in range(n):
+        target = st.q[i] + sc.dq[i]
+        if target > pr.upper[i]:
+            target = pr.upper[i]
+            flags |= LIMIT_CLAMPED
+        elif target < pr.lower[i]:
+            target = pr.lower[i]
+            flags |= LIMIT_CLAMPED
+        sc.q_next[i] = target
+        sc.dq[i] = target - st.q[i]
+    return flags
+
+
+@nb.njit(cache=True, inline="always")
+def _held_flags(state: IntArray, which: IntArray, n: int) -> int:
+    """Flags of the joints held at a bound, by the kind of bound that holds them."""
+    flags = 0
+    for i in range(n):
+        side = -1
+        if state[i] == AT_LOWER:
+            side = which[i]
+        elif state[i] == AT_UPPER or state[i] == FIXED:
+            side = which[n + i]
+        if side == _BY_SPEED:
+            flags |= SPEED_LIMITED
+        elif side == _BY_ACCELERATION:
+            flags |= ACCEL_LIMITED
+        elif side == _BY_LIMIT:
+            flags |= LIMIT_CLAMPED
+    return flags
+
+
+@nb.njit(cache=True, inline="always")
+def _commit_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatArray, flags: int) -> None:
+    """The new q, steps, command and velocity estimate become the state."""
+    n = st.q.shape[0]
+    for i in range(n):
+        st.q[i] = sc.q_next[i]
+        st.dq[i] = sc.dq[i]
+        st.dq_requested[i] = sc.dq_requested[i]
+    beta = pr.settings[S_VELOCITY_FILTER]
+    if st.memory[M_HAS_COMMAND] != 0.0:
+        rate = pr.settings[S_RATE]
+        for i in range(6):
+            st.velocity[i] += beta * (sc.f[i] * rate - st.velocity[i])
+    for i in range(4):
+        for j in range(4):
+            st.command[i, j] = Tt[i, j]
+    st.memory[M_HAS_COMMAND] = 1.0
+    # Whether this step left an error for the next to split off, budget and brake: a shortened,
+    # scaled, clipped, held or weighted step. Damping alone does not count: inside a singularity
+    # region each damped step leaves part of its error, which the next step's e takes up at once.
+    clean = flags == 0
+    for i in range(n):
+        if wq[i] != 1.0:
+            clean = False
+    st.memory[M_LEFT_ERROR] = 0.0 if clean else 1.0
+
+
+@nb.njit(cache=True)
+def control_cycle(
+    frames: FloatArray,
+    Tt: FloatArray,
+    state: FloatArray,
+    scratch: FloatArray,
+    iscratch: IntArray,
+    params: FloatArray,
+    ints: IntArray,
+    floats: FloatArray,
+) -> int:
+    """One control step towards the command ``Tt``; the flags, or ``-code`` for a rejected command.
+
+    Args:
+        frames: The robot's normalised chain (``Robot._frames``).
+        Tt: (4, 4) the command.
+        state: The state buffer (:class:`State`), updated when the step commits.
+        scratch: The scratch buffer (:class:`Scratch`).
+        iscratch: The int64 scratch (:func:`int_scratch_size`).
+        params: The parameter buffer (:class:`Params`).
+        ints: The scheme's int buffer.
+        floats: The scheme's float buffer (its state is updated).
+
+    Returns:
+        The step's flags (>= 0), or minus a code of :mod:`robustik.controller.task` (nothing changed).
+    """
+    n = frames.shape[0] - 1
+    st = state_views(state, n)
+    sc = scratch_views(scratch, n)
+    pr = params_views(params, n)
+    vstate = iscratch[:n]
+    index = iscratch[n : 2 * n]
+    which = iscratch[2 * n : 4 * n]
+    # 1. command
+    code = check_command(Tt)
+    if code != OK:
+        return -code
+    # 2. kinematics
+    if _chain(frames, st.q, sc.T, sc.J, sc.A):
+        return -NONFINITE_STATE
+    # 3. task
+    flags = _task_stage(Tt, st, sc, pr)
+    # 4. scheme (the ramps read the previous requested step)
+    alpha = scheme_update_into(ints, floats, st.q, sc.J, sc.A, sc.T[:3, 3], sc.e, pr.wx, st.dq_requested)
+    sv = scheme_views(ints, floats)
+    wq = sv.joint_state[JOINT_WEIGHT]
+    bounded = pr.settings[S_BOUNDED] != 0.0
+    if not alpha >= 0.0:
+        alpha = math.nan
+    damping = sv.params[P_CONDITIONING] if bounded else alpha  # conditioning only: the bounds do the limiting
+    sc.out[O_DAMPING] = damping
+    sc.out[O_SOLVES] = 0.0
+    sc.out[O_NULL] = 0.0
+    if not damping >= 0.0:
+        for i in range(n):
+            sc.dq_requested[i] = math.nan
+            sc.dq[i] = math.nan
+        flags |= HELD
+    else:
+        if bounded:
+            # 5. bounds
+            flags |= _bounds_stage(st, sc, pr, which)
+            # 6. solve: the correction budgeted and braked on the unbounded solution first
+            if sc.out[O_SPLIT] != 0.0:
+                flags |= _unbounded_solve(sc, pr, wq, damping, st) & ~HELD
+            flags |= _bounded_solve(sc, pr, wq, damping, vstate, index)
+            if not flags & HELD:
+                # 7. redundancy
+                _redundancy_stage(st, sc, pr, wq, vstate, index)
+                flags |= _held_flags(vstate, which, n)
+            for i in range(n):
+                sc.dq[i] = sc.dq_requested[i]
+        else:
+            flags |= _unbounded_solve(sc, pr, wq, damping, st)
+            flags |= _scale_stage(st, sc, pr)
+        sc.out[O_FLAGS] = flags
+        # 8. refine: exact steps only (undamped, nothing held, scaled or clipped)
+        held = SPEED_LIMITED | LIMIT_CLAMPED | ACCEL_LIMITED | HELD | SOLVER_FLOOR
+        exact = damping == 0.0 and (flags & held) == 0
+        if not bounded:
+            for i in range(n):
+                if wq[i] != 1.0:
+                    exact = False
+        sc.out[O_REFINED] = _refine_stage(frames, Tt, st, sc, pr, wq) if exact else 0
+    # 9. guard
+    flags |= _guard_stage(st, sc, pr)
+    sc.out[O_FLAGS] = flags
+    # 10. commit
+    _commit_stage(Tt, st, sc, pr, wq, flags)
+    return flags

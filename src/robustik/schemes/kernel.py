@@ -1,0 +1,481 @@
+r"""Every scheme as one compiled update: a kind code, an int buffer and a float buffer.
+
+A scheme's whole state and parameters live in two flat arrays that the scheme object owns and
+exposes through named views, so that a compiled caller (the controller's step) runs any scheme's
+update inside its own single compiled call with :func:`scheme_update_into`, and the scheme's
+Python ``update`` runs the very same code.
+
+Layout
+    ``ints`` (int64): ``[kind, n, R, k, W]`` then the region geometry, R rows of 4
+    (:mod:`robustik.schemes.regions`).
+
+    ``floats`` (float64), in order (see :func:`scheme_views`): ``params`` (:data:`PARAMS` entries,
+    slots below), ``joint_limits`` (3, n), ``joint_state`` (4, n), ``table`` (R, 1 + n),
+    ``region_state`` (R, 4 + n) and ``work`` (W). The rows of ``joint_state`` and the columns of
+    ``region_state`` are those of :mod:`robustik.schemes.equations`. A scheme without regions or
+    ramps (the classic ones) reports its measure in ``region_state[0]`` (distance and damping) and
+    keeps unit weights and ramps.
+
+Parameter slots
+    0-6 are those of :func:`robustik.schemes.equations.singular_region_into` and
+    :func:`~robustik.schemes.equations.limit_ramps_into` (``alpha_0, w_q0s, w_q0l, delta u,
+    directional, alpha_0l, delta u_+``); for the classic kinds slot 0 is their alpha_0 (or the
+    constant damping, or the gain). :data:`P_EDGE` and :data:`P_EXTRA` hold a kind's own constants
+    (the edge sigma_0 and the component threshold of
+    :class:`~robustik.schemes.SingularValues`, w_0 of (19), l_0 and m of (20)); :data:`P_MEMORY` the
+    damping that (20) carries from one update to the next; :data:`P_DAMPING` and
+    :data:`P_CONDITIONING` receive the damping of the last update: all of (28), and the part that
+    conditions the solve (without the joint-limit damping (27), which a controller that bounds the
+    joints' steps by their limits does not need).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+import numpy.typing as npt
+
+from robustik.schemes.equations import (
+    DAMPING,
+    DISTANCE,
+    LIMIT_DAMPING,
+    all_finite,
+    combine_into,
+    limit_ramps_into,
+    singular_region_into,
+)
+from robustik.schemes.regions import GIVEN, region_distance
+from robustik.spatial import FloatArray
+from robustik.wdls import ldl_measures_into
+
+__all__ = [
+    "CONDITION",
+    "CONSTANT",
+    "ERROR",
+    "HEADER",
+    "MANIPULABILITY",
+    "PARAMS",
+    "P_CONDITIONING",
+    "P_DAMPING",
+    "P_EDGE",
+    "P_EXTRA",
+    "P_MEMORY",
+    "REGIONS",
+    "SINGULAR_VALUES",
+    "SchemeViews",
+    "allocate",
+    "gram_root",
+    "jacobi_svd_into",
+    "limit_damping_of",
+    "paper_update_into",
+    "scheme_update_into",
+    "scheme_views",
+    "singular_values_update_into",
+    "singular_values_work_size",
+]
+
+IntArray = npt.NDArray[np.int64]
+
+# Kinds.
+CONSTANT = 0
+"""A fixed damping (:class:`~robustik.schemes.Constant`, :class:`~robustik.schemes.Undamped`)."""
+MANIPULABILITY = 1
+"""Equation (19) (:class:`~robustik.schemes.NakamuraHanafusa`)."""
+CONDITION = 2
+"""Equation (20) (:class:`~robustik.schemes.Mayorga`)."""
+ERROR = 3
+"""Equation (21) (:class:`~robustik.schemes.ChanLawrence`)."""
+REGIONS = 4
+"""Equations (22)-(29) with geometric regions (:class:`~robustik.schemes.Paper`)."""
+SINGULAR_VALUES = 5
+"""Equations (22)-(29) with singular values as distances (:class:`~robustik.schemes.SingularValues`)."""
+
+HEADER = 5
+"""Entries of ``ints`` before the geometry: kind, n, R, k, W."""
+PARAMS = 16
+"""Entries of ``params``."""
+P_EDGE = 7
+P_EXTRA = 8
+P_MEMORY = 9
+P_DAMPING = 14
+P_CONDITIONING = 15
+
+
+class SchemeViews(NamedTuple):
+    """Named views of a scheme's float buffer (see the module docstring)."""
+
+    params: FloatArray
+    joint_limits: FloatArray
+    joint_state: FloatArray
+    table: FloatArray
+    region_state: FloatArray
+    work: FloatArray
+
+
+@nb.njit(cache=True, inline="always")
+def scheme_views(ints: IntArray, floats: FloatArray) -> SchemeViews:
+    """The named views of ``floats`` (no copy)."""
+    n = ints[1]
+    R = ints[2]
+    W = ints[4]
+    o = 0
+    params = floats[o : o + PARAMS]
+    o += PARAMS
+    joint_limits = floats[o : o + 3 * n].reshape((3, n))
+    o += 3 * n
+    joint_state = floats[o : o + 4 * n].reshape((4, n))
+    o += 4 * n
+    table = floats[o : o + R * (1 + n)].reshape((R, 1 + n))
+    o += R * (1 + n)
+    region_state = floats[o : o + R * (4 + n)].reshape((R, 4 + n))
+    o += R * (4 + n)
+    work = floats[o : o + W]
+    return SchemeViews(params, joint_limits, joint_state, table, region_state, work)
+
+
+def allocate(kind: int, n: int, k: int, regions: int, work: int) -> tuple[IntArray, FloatArray]:
+    """A scheme's zeroed buffers: ``(ints, floats)`` with the header set and no geometry yet."""
+    ints = np.zeros(HEADER + 4 * regions, dtype=np.int64)
+    ints[:HEADER] = (kind, n, regions, k, work)
+    floats = np.zeros(PARAMS + 7 * n + regions * (5 + 2 * n) + work)
+    return ints, floats
+
+
+@nb.njit(cache=True)
+def paper_update_into(
+    A: FloatArray,
+    tip: FloatArray,
+    q: FloatArray,
+    dq_prev: FloatArray,
+    geometry: IntArray,
+    region_table: FloatArray,
+    region_state: FloatArray,
+    joint_limits: FloatArray,
+    joint_state: FloatArray,
+    params: FloatArray,
+) -> float:
+    """One update of the paper's scheme, (22)-(29), from the joint origins and axes; no allocation.
+
+    Args:
+        A: (n, 6) each joint's origin and unit axis in the base frame (the kinematics kernel's ``A``).
+        tip: (3,) the tip's origin in the base frame.
+        q: (n,) joint positions.
+        dq_prev: (n,) previous joint step (zeros on the first step).
+        geometry: (R, 4) int64 region encoding (see :mod:`robustik.schemes.regions`).
+        region_table: (R, 1 + n) edges and joint sets.
+        region_state: (R, 4 + n) written: distances, damping, the weights' ramps, the previous
+            distances and the weights (see :mod:`robustik.schemes.equations`); the distance of a
+            :data:`~robustik.schemes.regions.GIVEN` region is read from it.
+        joint_limits: (3, n) lower, upper, d0l.
+        joint_state: (4, n) ramps (read and written), limit damping and weights, and the joint
+            weights w_q (written).
+        params: (6,) alpha_0, w_q0s, w_q0l, delta u, directional (1.0 or 0.0), alpha_0 at a limit.
+
+    Returns:
+        alpha of (28), or NaN (nothing meaningful written) when q or dq_prev holds NaN or inf.
+    """
+    if not all_finite(q) or not all_finite(dq_prev):
+        return math.nan
+    for r in range(geometry.shape[0]):
+        if geometry[r, 0] == GIVEN:
+            d = region_state[r, DISTANCE]
+        else:
+            d = region_distance(geometry[r], A, tip)
+        singular_region_into(d, region_table[r, 0], region_table[r, 1:], params, region_state[r])
+    limit_ramps_into(q, dq_prev, joint_limits, joint_state, params[5], params[2], params[3], params[6])
+    return combine_into(region_state, joint_state)
+
+
+# One-sided Jacobi: a pair of columns counts as orthogonal below this relative inner product, and
+# the sweeps stop after this many (a 6 x 7 matrix needs 5 to 8).
+_ORTHOGONAL = 1e-15
+_MAX_SWEEPS = 40
+# Relative to ||G||_F^2, the squared norm of a column that is zero to working precision (eps^2 / 100).
+_NEGLIGIBLE = 1e-34
+
+
+@nb.njit(cache=True, inline="always")
+def jacobi_svd_into(G: FloatArray, V: FloatArray, s: FloatArray) -> int:
+    """Singular values and right singular vectors of G (k, n) by one-sided Jacobi; no allocation.
+
+    Plane rotations applied on the right make the columns of ``G V`` mutually orthogonal (Hestenes'
+    method); their norms are then the singular values and V holds the right singular vectors. The
+    method is accurate to a small multiple of the unit roundoff relative to each singular value, small
+    ones included, which is what a distance from a singularity needs.
+
+    Args:
+        G: (k, n) matrix, overwritten by ``G V`` (columns ``sigma_j u_j``).
+        V: (n, n) receives the right singular vectors as columns.
+        s: (n,) receives the column norms ``sigma_j``, unsorted (n - k of them are 0 when n > k).
+
+    Returns:
+        The number of sweeps (``_MAX_SWEEPS + 1`` if it did not converge, which does not happen for
+        finite input).
+    """
+    k, n = G.shape
+    for i in range(n):
+        for j in range(n):
+            V[i, j] = 0.0
+        V[i, i] = 1.0
+    # A column whose squared norm is below this is zero to working precision: leave it alone (else
+    # the rotations of an exact null column chase denormals).
+    frob2 = 0.0
+    for i in range(k):
+        for j in range(n):
+            frob2 += G[i, j] * G[i, j]
+    negligible = _NEGLIGIBLE * frob2
+    sweeps = 0
+    while sweeps <= _MAX_SWEEPS:
+        sweeps += 1
+        rotated = False
+        for p in range(n - 1):
+            for r in range(p + 1, n):
+                a = 0.0
+                b = 0.0
+                g = 0.0
+                for i in range(k):
+                    a += G[i, p] * G[i, p]
+                    b += G[i, r] * G[i, r]
+                    g += G[i, p] * G[i, r]
+                if a <= negligible or b <= negligible or abs(g) <= _ORTHOGONAL * math.sqrt(a) * math.sqrt(b):
+                    continue
+                rotated = True
+                zeta = (b - a) / (2.0 * g)
+                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.hypot(1.0, zeta))
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                sn = c * t
+                for i in range(k):
+                    x = G[i, p]
+                    y = G[i, r]
+                    G[i, p] = c * x - sn * y
+                    G[i, r] = sn * x + c * y
+                for i in range(n):
+                    x = V[i, p]
+                    y = V[i, r]
+                    V[i, p] = c * x - sn * y
+                    V[i, r] = sn * x + c * y
+        if not rotated:
+            break
+    for j in range(n):
+        a = 0.0
+        for i in range(k):
+            a += G[i, j] * G[i, j]
+        s[j] = math.sqrt(a)
+    return sweeps
+
+
+@nb.njit(cache=True)
+def singular_values_work_size(k: int, n: int) -> int:
+    """Length of the ``work`` buffer of :func:`singular_values_update_into`: ``k n + n n + 2 n``."""
+    return k * n + n * n + 2 * n
+
+
+@nb.njit(cache=True)
+def singular_values_update_into(
+    J: FloatArray,
+    wx: FloatArray,
+    q: FloatArray,
+    dq_prev: FloatArray,
+    edge: float,
+    threshold: float,
+    work: FloatArray,
+    region_state: FloatArray,
+    joint_limits: FloatArray,
+    joint_state: FloatArray,
+    params: FloatArray,
+) -> float:
+    """One update of :class:`SingularValues`: the SVD of W_x J, (22)-(23) per singular value, (24)-(29).
+
+    Allocates nothing: the SVD (:func:`jacobi_svd_into`) works in ``work``. Region r (row r of
+    ``region_state``) is the r-th largest singular value.
+
+    Args:
+        J: (k, n) task Jacobian.
+        wx: (k,) task weights.
+        q: (n,) joint positions.
+        dq_prev: (n,) previous joint step.
+        edge: sigma_0, the edge of every region.
+        threshold: The component threshold t: joint i belongs to region r with membership
+            ``clip(2 |v_ri| / t - 1, 0, 1)`` (0 up to t/2, 1 from t on).
+        work: At least :func:`singular_values_work_size` ``(k, n)`` float64 entries.
+        region_state: (min(k, n), 4 + n) written (see :mod:`robustik.schemes.equations`).
+        joint_limits: (3, n) lower, upper, d0l.
+        joint_state: (4, n) ramps (read and written), limit terms and w_q (written).
+        params: (6,) alpha_0, w_q0s, w_q0l, delta u, directional (1.0 or 0.0), alpha_0 at a limit.
+
+    Returns:
+        alpha of (28), or NaN when J, q or dq_prev holds NaN or inf (nothing meaningful written).
+    """
+    if not all_finite(q) or not all_finite(dq_prev):
+        return math.nan
+    k, n = J.shape
+    G = work[: k * n].reshape((k, n))
+    V = work[k * n : k * n + n * n].reshape((n, n))
+    s = work[k * n + n * n : k * n + n * n + n]
+    membership = work[k * n + n * n + n : k * n + n * n + 2 * n]
+    for i in range(k):
+        for j in range(n):
+            x = wx[i] * J[i, j]
+            if not math.isfinite(x):
+                return math.nan
+            G[i, j] = x
+    jacobi_svd_into(G, V, s)
+    # Region r takes the r-th largest singular value; a used column is marked with -1.
+    for r in range(region_state.shape[0]):
+        best = 0
+        for j in range(1, n):
+            if s[j] > s[best]:
+                best = j
+        for i in range(n):
+            membership[i] = min(1.0, max(0.0, 2.0 * abs(V[i, best]) / threshold - 1.0))
+        singular_region_into(s[best], edge, membership, params, region_state[r])
+        s[best] = -1.0
+    limit_ramps_into(q, dq_prev, joint_limits, joint_state, params[5], params[2], params[3], params[6])
+    return combine_into(region_state, joint_state)
+
+
+@nb.njit(cache=True, inline="always")
+def gram_root(J: FloatArray, work: FloatArray) -> float:
+    r"""Yoshikawa's :math:`w = \sqrt{\det(J J^T)}` (k <= n), else :math:`\sqrt{\det(J^T J)}`.
+
+    The product of the diagonal of R in a Householder QR of :math:`J^T` (of J when k > n): backward
+    stable, so w is accurate to about eps ||J||^m absolutely, down to 0 at a singularity (a
+    Cholesky factor of the Gram matrix would lose half the digits there). ``work`` needs
+    ``k n`` entries.
+    """
+    k, n = J.shape
+    rows = max(k, n)
+    cols = min(k, n)
+    for i in range(rows):
+        for j in range(cols):
+            work[i * cols + j] = J[j, i] if k <= n else J[i, j]
+    w = 1.0
+    for j in range(cols):
+        norm2 = 0.0
+        for i in range(j, rows):
+            norm2 += work[i * cols + j] ** 2
+        norm = math.sqrt(norm2)
+        if norm == 0.0:
+            return 0.0
+        x0 = work[j * cols + j]
+        alpha = -norm if x0 >= 0.0 else norm
+        w *= norm
+        # Reflector v = x - alpha e_1 (stored in place of the column), v^T v = 2 norm (norm + |x0|).
+        work[j * cols + j] = x0 - alpha
+        vv = 2.0 * norm * (norm + abs(x0))
+        for c in range(j + 1, cols):
+            dot = 0.0
+            for i in range(j, rows):
+                dot += work[i * cols + j] * work[i * cols + c]
+            f = 2.0 * dot / vv
+            for i in range(j, rows):
+                work[i * cols + c] -= f * work[i * cols + j]
+    return w
+
+
+@nb.njit(cache=True)
+def scheme_update_into(
+    ints: IntArray,
+    floats: FloatArray,
+    q: FloatArray,
+    J: FloatArray,
+    A: FloatArray,
+    tip: FloatArray,
+    e: FloatArray,
+    wx: FloatArray,
+    dq_prev: FloatArray,
+) -> float:
+    """One update of the scheme in ``(ints, floats)``: its damping and joint weights; no allocation.
+
+    Args:
+        ints: The scheme's int buffer.
+        floats: The scheme's float buffer (its state is read and written).
+        q: (n,) joint positions.
+        J: (k, n) task Jacobian at q (read by the kinds that use it).
+        A: (n, 6) joint origins and axes at q (read by :data:`REGIONS`).
+        tip: (3,) the tip's origin at q (read by :data:`REGIONS`).
+        e: (k,) the task error (read by :data:`ERROR`).
+        wx: (k,) task weights.
+        dq_prev: (n,) the previous joint step.
+
+    Returns:
+        The damping of (28) (``params[P_DAMPING]``; ``params[P_CONDITIONING]`` receives it without
+        the joint-limit damping), the weights in ``joint_state[JOINT_WEIGHT]``; NaN when an input
+        that the kind reads is not finite (then nothing meaningful is written).
+    """
+    kind = ints[0]
+    v = scheme_views(ints, floats)
+    p = v.params
+    rs = v.region_state
+    if not all_finite(q) or not all_finite(dq_prev):
+        return math.nan
+    alpha = 0.0
+    conditioning = 0.0
+    if kind == REGIONS or kind == SINGULAR_VALUES:
+        if kind == REGIONS:
+            R = ints[2]
+            geometry = ints[HEADER : HEADER + 4 * R].reshape((R, 4))
+            alpha = paper_update_into(
+                A, tip, q, dq_prev, geometry, v.table, rs, v.joint_limits, v.joint_state, p
+            )
+        else:
+            alpha = singular_values_update_into(
+                J, wx, q, dq_prev, p[P_EDGE], p[P_EXTRA], v.work, rs, v.joint_limits, v.joint_state, p
+            )
+        if not alpha >= 0.0:
+            return math.nan
+        for r in range(rs.shape[0]):
+            conditioning = max(conditioning, rs[r, DAMPING])
+    elif kind == CONSTANT:
+        alpha = p[0]
+        conditioning = alpha
+    else:
+        if kind == ERROR:
+            s = 0.0
+            for i in range(e.shape[0]):
+                s += (wx[i] * e[i]) ** 2
+            measure = math.sqrt(s)
+            if not math.isfinite(measure):
+                return math.nan
+            alpha = p[0] * measure * measure
+        else:
+            k, n = J.shape
+            for i in range(k):
+                for j in range(n):
+                    if not math.isfinite(J[i, j]):
+                        return math.nan
+            if kind == MANIPULABILITY:
+                measure = gram_root(J, v.work)
+                w0 = p[P_EDGE]
+                alpha = 0.0 if measure >= w0 else p[0] * (1.0 - measure / w0) ** 2
+            else:  # CONDITION
+                W = v.work
+                wq = W[:n]
+                out = W[n : n + 3]
+                for j in range(n):
+                    wq[j] = 1.0
+                ldl_measures_into(J, wx, wq, p[P_MEMORY], W[n + 3 :], out)
+                zeta, d_g, d_s = out[0], out[1], out[2]
+                measure = p[P_EXTRA] * zeta**4 * d_g / d_s if d_s > 0.0 else math.inf
+                l0 = p[P_EDGE]
+                alpha = 0.0 if measure <= l0 else p[0] * min(1.0, (1.0 - measure / l0) ** 2)
+                p[P_MEMORY] = alpha
+        rs[0, DISTANCE] = measure
+        rs[0, DAMPING] = alpha
+        conditioning = alpha
+    p[P_DAMPING] = alpha
+    p[P_CONDITIONING] = conditioning
+    return alpha
+
+
+@nb.njit(cache=True, inline="always")
+def limit_damping_of(ints: IntArray, floats: FloatArray) -> float:
+    """The largest joint-limit damping (27) of the last update (0 for the kinds without ramps)."""
+    v = scheme_views(ints, floats)
+    alpha = 0.0
+    for i in range(v.joint_state.shape[1]):
+        alpha = max(alpha, v.joint_state[LIMIT_DAMPING, i])
+    return alpha
