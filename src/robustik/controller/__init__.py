@@ -13,7 +13,7 @@ from robustik.controller.core import (
     ControllerState,
     StepRecord,
 )
-from robustik.controller.redundancy import LimitBarrier, MidRange, Posture
+from robustik.controller.redundancy import Foresight, LimitBarrier, MidRange, Posture
 
 __all__ = [
     "ACCEL_LIMITED",
@@ -26,6 +26,7 @@ __all__ = [
     "TASK_BOUNDED",
     "Controller",
     "ControllerState",
+    "Foresight",
     "LimitBarrier",
     "MidRange",
     "Posture",

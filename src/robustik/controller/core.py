@@ -33,7 +33,8 @@ import numpy as np
 import numpy.typing as npt
 
 from robustik.controller import step as kernel
-from robustik.controller.redundancy import NO_OBJECTIVE, Objective, Posture
+from robustik.controller.foresight import P_BEST_SCORE as PROBE_BEST
+from robustik.controller.redundancy import NO_OBJECTIVE, Foresight, Objective
 from robustik.controller.step import (
     ACCEL_LIMITED,
     HELD,
@@ -74,7 +75,7 @@ what the exact paths of the tracking evaluation need (about 2-5 rad/s^2 against 
 speed limits of 2.1-3.2 rad/s) and of the order of real arms' (Franka's 7.5-20 rad/s^2 for the
 Panda), and it matches the correction's braking (``correction_brake_time``)."""
 
-DEFAULT_REDUNDANCY = Posture()
+DEFAULT_REDUNDANCY = Foresight()
 """The default secondary objective of a redundant arm."""
 
 _F64 = np.dtype(np.float64)
@@ -217,9 +218,14 @@ class Controller:
         max_acceleration: (n,) joint acceleration limits [rad/s^2 or m/s^2] (or one value); default
             ``max_speed / DEFAULT_ACCELERATION_TIME`` (see there for the number and why); ``inf``
             for none. Not used by the literal method.
-        max_linear_speed: Bound of the commanded tip speed [m/s] (the task step's position part; the
-            command's motion and the correction of an older error are each bounded by it).
-        max_angular_speed: Bound of the commanded tip angular speed [rad/s] (likewise).
+        max_linear_speed: Bound of the tip speed a step asks for [m/s] (the task step's position
+            part; the command's motion and the correction of an older error are each bounded by
+            it). Default ``None``: the largest speed the joints' speed limits can give the tip (the
+            sum over revolute joints of the speed limit times the reach, plus the prismatic joints'
+            speed limits), so that no motion the arm can follow is shortened. Give a smaller value
+            to limit the tip's speed.
+        max_angular_speed: Bound of the tip's angular speed a step asks for [rad/s] (likewise).
+            Default ``None``: the sum of the revolute joints' speed limits.
         correction_budget: The fraction of each joint's speed limit, in (0, 1], that the correction
             of an error left from previous cycles may bring a joint's step up to (the command's own
             motion is never slowed by it), or ``None`` for no budget. Default 0.9: a tenth of each
@@ -252,8 +258,8 @@ class Controller:
         max_speed: npt.ArrayLike | None = None,
         *,
         max_acceleration: npt.ArrayLike | None = None,
-        max_linear_speed: float = 1.0,  # [m/s]
-        max_angular_speed: float = 2.0,  # [rad/s]
+        max_linear_speed: float | None = None,  # [m/s]
+        max_angular_speed: float | None = None,  # [rad/s]
         correction_budget: float | None = 0.9,
         correction_brake_time: float | None = 0.1,  # [s]
         refine: int = 2,
@@ -262,8 +268,8 @@ class Controller:
     ) -> None:
         for name, value in (
             ("rate_hz", rate_hz),
-            ("max_linear_speed", max_linear_speed),
-            ("max_angular_speed", max_angular_speed),
+            ("max_linear_speed", 1.0 if max_linear_speed is None else max_linear_speed),
+            ("max_angular_speed", 1.0 if max_angular_speed is None else max_angular_speed),
             ("correction_brake_time", 1.0 if correction_brake_time is None else correction_brake_time),
         ):
             if not _positive_finite(value):
@@ -331,6 +337,14 @@ class Controller:
         pr.max_step[:] = speed * self.dt
         pr.max_change[:] = accel * self.dt * self.dt
         pr.wx[:] = wx
+        pr.ones[:] = 1.0
+        revolute = np.array(robot.joint_types) != "prismatic"
+        if max_linear_speed is None:
+            max_linear_speed = float(robot.reach * speed[revolute].sum() + speed[~revolute].sum())
+        if max_angular_speed is None:
+            max_angular_speed = float(speed[revolute].sum()) if np.any(revolute) else 1.0
+        self.max_linear_speed = float(max_linear_speed)
+        self.max_angular_speed = float(max_angular_speed)
         s = pr.settings
         s[kernel.S_MAX_POS] = max_linear_speed * self.dt
         s[kernel.S_MAX_ROT] = max_angular_speed * self.dt
@@ -341,6 +355,14 @@ class Controller:
         s[kernel.S_OBJECTIVE] = NO_OBJECTIVE if redundancy is None else redundancy.kind
         s[kernel.S_GAIN] = 0.0 if redundancy is None else redundancy.gain * self.dt
         s[kernel.S_MARGIN] = getattr(redundancy, "margin", 0.0) or 1.0
+        if isinstance(redundancy, Foresight):
+            f = redundancy
+            s[kernel.S_FORESIGHT : kernel.S_FORESIGHT + 4] = (
+                f.turn_weight,
+                f.limit_weight,
+                f.limit_width,
+                f.margin,
+            )
         s[kernel.S_VELOCITY_FILTER] = min(1.0, self.dt / _VELOCITY_TIME)
         s[kernel.S_RATE] = self.rate_hz
         self._st = kernel.state_views(self._state, n)
@@ -369,6 +391,8 @@ class Controller:
             scheme,
             rate_hz,
             max_speed,
+            max_linear_speed=1.0,
+            max_angular_speed=2.0,
             correction_budget=None,
             correction_brake_time=None,
             refine=0,
@@ -393,6 +417,8 @@ class Controller:
             raise InvalidInput(f"q0 is outside the joint limits at {bad}")
         self.scheme.reset(q)
         self._state[:] = 0.0
+        self._st.probe[self.robot.n + PROBE_BEST] = np.inf
+        self._st.probe[self.robot.n + PROBE_BEST + 1] = np.inf
         self._st.q[:] = q
         self._st.posture[:] = q
         self._sc.out[:] = 0.0
@@ -519,5 +545,5 @@ class Controller:
 
     @property
     def flags(self) -> int:
-        """Bits of the last step: SPEED_LIMITED, ACCEL_LIMITED, LIMIT_CLAMPED, TASK_BOUNDED, SOLVER_FLOOR, HELD."""
+        """The last step's flags: SPEED_LIMITED, ACCEL_LIMITED, LIMIT_CLAMPED, TASK_BOUNDED, HELD, ..."""
         return int(self._sc.out[kernel.O_FLAGS])

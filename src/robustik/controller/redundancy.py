@@ -39,6 +39,7 @@ __all__ = [
     "MID_RANGE",
     "NO_OBJECTIVE",
     "POSTURE",
+    "Foresight",
     "LimitBarrier",
     "MidRange",
     "Objective",
@@ -53,6 +54,7 @@ NO_OBJECTIVE = 0
 POSTURE = 1
 MID_RANGE = 2
 LIMIT_BARRIER = 3
+FORESIGHT_KIND = 4  # robustik.controller.foresight.FORESIGHT
 
 _CONTINUOUS_HALF_RANGE = math.pi  # [rad] a joint without limits weighs as one with a range of 2 pi
 
@@ -220,7 +222,7 @@ def null_space_step_into(
         if d > 0.0 and z[j] + d > zhi[j]:
             t = min(t, max(zhi[j] - z[j], 0.0) / d)
         elif d < 0.0 and z[j] + d < zlo[j]:
-            t = min(t, max(zlo[j] - z[j], 0.0) / -d)
+            t = min(t, max(z[j] - zlo[j], 0.0) / -d)
     for j in range(n):
         z[j] = min(max(z[j] + t * direction[j], zlo[j]), zhi[j])
     return t
@@ -294,5 +296,38 @@ class LimitBarrier:
     kind: ClassVar[int] = LIMIT_BARRIER
 
 
-Objective = Posture | MidRange | LimitBarrier
+@dataclass(frozen=True)
+class Foresight:
+    """Keep the arm where the commanded motion stays feasible (:mod:`robustik.controller.foresight`).
+
+    Attributes:
+        gain: K [1/s]: the arm moves along its self-motion at K times the distance of the best
+            point found.
+        turn_weight: gamma, the weight of the speed needed for the worst direction of the task.
+        limit_weight: lambda, the weight of the limit barrier.
+        limit_width: D [rad or m], the barrier's width.
+        margin: The fraction by which the best point's score must beat the current one's.
+    """
+
+    gain: float = 2.0
+    turn_weight: float = 0.25
+    limit_weight: float = 1.0
+    limit_width: float = 0.3
+    margin: float = 0.05  # type: ignore[misc]
+
+    def __post_init__(self) -> None:
+        from robustik.errors import InvalidParameter
+
+        _check_gain(self.gain)
+        for name in ("turn_weight", "limit_weight", "margin"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise InvalidParameter(f"{name} must be finite and >= 0, got {value!r}")
+        if not (math.isfinite(self.limit_width) and self.limit_width > 0):
+            raise InvalidParameter(f"limit_width must be finite and > 0, got {self.limit_width!r}")
+
+    kind: ClassVar[int] = FORESIGHT_KIND
+
+
+Objective = Posture | MidRange | LimitBarrier | Foresight
 """A redundancy objective (the controller's ``redundancy``)."""

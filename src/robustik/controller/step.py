@@ -35,6 +35,16 @@ import numpy as np
 import numpy.typing as npt
 
 from robustik.controller.bounds import RELAXED_ACCELERATION, step_bounds_into
+from robustik.controller.foresight import (
+    FORESIGHT,
+    P_BEST_S,
+    P_BEST_SCORE,
+    PROBE,
+    foresight_work_size,
+    null_direction_into,
+    probe_step,
+    score_into,
+)
 from robustik.controller.lsq import AT_LOWER, AT_UPPER, FIXED, bounded_lsq_into, lsq_work_size
 from robustik.controller.redundancy import (
     NO_OBJECTIVE,
@@ -113,6 +123,7 @@ S_GAIN = 7  # its gain times dt
 S_MARGIN = 8  # the limit barrier's width [rad or m]
 S_VELOCITY_FILTER = 9  # dt / tau of the command velocity's low-pass filter
 S_RATE = 10  # [Hz] the control rate, 1 / dt
+S_FORESIGHT = 11  # the foresight's score weights gamma, lambda, D (three slots), then its margin
 SETTINGS = 16
 """Entries of ``Params.settings``."""
 
@@ -123,6 +134,8 @@ O_FLAGS = 2
 O_SPLIT = 3
 O_SOLVES = 4
 O_NULL = 5
+O_HERE = 6  # the foresight's score of the current configuration
+O_BEST = 7  # the best point's distance along the self-motion
 OUT = 8
 
 # --- memory: scalars carried from one cycle to the next ----------------------------------------
@@ -142,6 +155,10 @@ class State(NamedTuple):
         memory: (4,) whether there is a previous command, whether the last step left an error.
         posture: (n,) the posture objective's reference (the configuration of the last reset).
         velocity: (6,) the command's velocity estimate [m/s; rad/s], low-pass filtered.
+        direction: (n,) the self-motion direction of the last cycle (foresight; zeros at first).
+        probe: (n + PROBE,) the foresight's probe: its configuration, then its memory
+            (:mod:`robustik.controller.foresight`).
+        probe_direction: (n,) the probe's self-motion direction.
     """
 
     q: FloatArray
@@ -151,6 +168,9 @@ class State(NamedTuple):
     memory: FloatArray
     posture: FloatArray
     velocity: FloatArray
+    direction: FloatArray
+    probe: FloatArray
+    probe_direction: FloatArray
 
 
 class Scratch(NamedTuple):
@@ -183,6 +203,11 @@ class Scratch(NamedTuple):
     wdls_work: FloatArray
     lsq_work: FloatArray
     null_work: FloatArray
+    candidate: FloatArray  # (n,) a configuration the foresight scores
+    T2: FloatArray  # (4, 4) and (6, n): its pose and Jacobian
+    J2: FloatArray
+    unit: FloatArray  # (n,)
+    foresight_work: FloatArray
 
 
 class Params(NamedTuple):
@@ -194,22 +219,23 @@ class Params(NamedTuple):
     max_change: FloatArray  # (n,) acceleration limits times dt^2 (inf: none)
     wx: FloatArray  # (6,) task weights
     settings: FloatArray  # (SETTINGS,)
+    ones: FloatArray  # (n,) ones
 
 
 def state_size(n: int) -> int:
     """Length of the state buffer for n joints."""
-    return 4 * n + 16 + MEMORY + 6
+    return 7 * n + 16 + MEMORY + 6 + PROBE
 
 
 def scratch_size(n: int) -> int:
     """Length of the scratch buffer for n joints."""
-    work = wdls_work_size(6, n) + lsq_work_size(6, n) + null_work_size(6, n)
-    return 16 * 2 + 6 * n * 3 + 6 * 6 + 13 * n + OUT + work
+    work = wdls_work_size(6, n) + lsq_work_size(6, n) + null_work_size(6, n) + foresight_work_size(n)
+    return 16 * 3 + 6 * n * 4 + 6 * 6 + 15 * n + OUT + work
 
 
 def params_size(n: int) -> int:
     """Length of the parameter buffer for n joints."""
-    return 4 * n + 6 + SETTINGS
+    return 5 * n + 6 + SETTINGS
 
 
 def int_scratch_size(n: int) -> int:
@@ -232,7 +258,13 @@ def state_views(buffer: FloatArray, n: int) -> State:
     posture = buffer[o : o + n]
     o += n
     velocity = buffer[o : o + 6]
-    return State(q, dq, dq_req, command, memory, posture, velocity)
+    o += 6
+    direction = buffer[o : o + n]
+    o += n
+    probe = buffer[o : o + n + PROBE]
+    o += n + PROBE
+    probe_direction = buffer[o : o + n]
+    return State(q, dq, dq_req, command, memory, posture, velocity, direction, probe, probe_direction)
 
 
 @nb.njit(cache=True, inline="always")
@@ -256,18 +288,25 @@ def scratch_views(buffer: FloatArray, n: int) -> Scratch:
     b = buffer[o + 24 : o + 30]
     e2 = buffer[o + 30 : o + 36]
     o += 36
-    vecs = buffer[o : o + 13 * n].reshape((13, n))
-    o += 13 * n
+    vecs = buffer[o : o + 15 * n].reshape((15, n))
+    o += 15 * n
+    T2 = buffer[o : o + 16].reshape((4, 4))
+    o += 16
+    J2 = buffer[o : o + 6 * n].reshape((6, n))
+    o += 6 * n
     out = buffer[o : o + OUT]
     o += OUT
     w1 = wdls_work_size(6, n)
     w2 = lsq_work_size(6, n)
     wdls_work = buffer[o : o + w1]
     lsq_work = buffer[o + w1 : o + w1 + w2]
-    null_work = buffer[o + w1 + w2 : o + w1 + w2 + null_work_size(6, n)]
+    w3 = null_work_size(6, n)
+    null_work = buffer[o + w1 + w2 : o + w1 + w2 + w3]
+    foresight_work = buffer[o + w1 + w2 + w3 : o + w1 + w2 + w3 + foresight_work_size(n)]
     return Scratch(
         T, J, A, e, f, fb, dx, vecs[0], vecs[1], vecs[2], vecs[3], vecs[4], vecs[5], vecs[6], vecs[7],
         vecs[8], G, b, vecs[9], vecs[10], vecs[11], Tr, e2, out, wdls_work, lsq_work, null_work,
+        vecs[12], T2, J2, vecs[13], foresight_work,
     )  # fmt: skip
 
 
@@ -277,6 +316,7 @@ def params_views(buffer: FloatArray, n: int) -> Params:
     return Params(
         buffer[:n], buffer[n : 2 * n], buffer[2 * n : 3 * n], buffer[3 * n : 4 * n],
         buffer[4 * n : 4 * n + 6], buffer[4 * n + 6 : 4 * n + 6 + SETTINGS],
+        buffer[4 * n + 6 + SETTINGS : 5 * n + 6 + SETTINGS],
     )  # fmt: skip
 
 
@@ -364,7 +404,14 @@ def _bounded_solve(
 
 @nb.njit(cache=True, inline="always")
 def _redundancy_stage(
-    st: State, sc: Scratch, pr: Params, wq: FloatArray, state: IntArray, index: IntArray
+    frames: FloatArray,
+    Tt: FloatArray,
+    st: State,
+    sc: Scratch,
+    pr: Params,
+    wq: FloatArray,
+    state: IntArray,
+    index: IntArray,
 ) -> None:
     """The secondary objective's step in the null space of the free joints (bounded solve only)."""
     s = pr.settings
@@ -374,6 +421,9 @@ def _redundancy_stage(
         return
     n = wq.shape[0]
     if n <= 6:
+        return
+    if kind == FORESIGHT:
+        _foresight_stage(frames, Tt, st, sc, pr, wq)
         return
     objective_gradient_into(kind, st.q, st.posture, pr.lower, pr.upper, s[S_MARGIN], sc.grad)
     for j in range(n):
@@ -385,6 +435,79 @@ def _redundancy_stage(
     if t > 0.0:
         for j in range(n):
             sc.dq_requested[j] = wq[j] * sc.z[j]
+
+
+@nb.njit(cache=True, inline="always")
+def _foresight_stage(
+    frames: FloatArray, Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatArray
+) -> None:
+    """One probe step along the self-motion, and a move towards the best point found (foresight).
+
+    The move goes along the self-motion direction n (which leaves the task unchanged to first
+    order) at ``gain`` times the best point's distance, when that point's score beats the current
+    configuration's by the margin; it is shortened to stay in the box.
+    """
+    n = st.q.shape[0]
+    s = pr.settings
+    # The arm's self-motion in the scaled variables (a joint held back by its weight moves little),
+    # then as a joint-space direction of unit length.
+    if not null_direction_into(sc.J, pr.wx, wq, st.direction, sc.direction, sc.unit, sc.foresight_work):
+        return
+    norm = 0.0
+    for j in range(n):
+        st.direction[j] = sc.direction[j]  # (state, but only a direction: kept even if rejected)
+        sc.direction[j] *= wq[j]
+        norm += sc.direction[j] * sc.direction[j]
+    norm = math.sqrt(norm)
+    for j in range(n):
+        sc.direction[j] /= norm
+    vmax = sc.extra  # (n,) the speed and acceleration limits, from the step bounds
+    amax = sc.candidate
+    rate = s[S_RATE]
+    for j in range(n):
+        vmax[j] = pr.max_step[j] * rate
+        amax[j] = pr.max_change[j] * rate * rate
+    weights = s[S_FORESIGHT : S_FORESIGHT + 3]
+    margin = s[S_FORESIGHT + 3]
+    here = score_into(
+        st.q, sc.J, st.velocity, pr.wx, pr.lower, pr.upper, vmax, amax, weights, pr.ones, sc.foresight_work,
+        False,
+    )  # fmt: skip
+    A0 = sc.A[:0]
+    probe_step(
+        frames, Tt, st.q, st.direction, st.probe, st.velocity, pr.wx, pr.lower, pr.upper, vmax, amax,
+        weights, pr.ones, sc.T2, sc.J2, A0, sc.e2, st.probe_direction, sc.unit, sc.foresight_work,
+    )  # fmt: skip
+    mem = st.probe[n:]
+    best = 0 if mem[P_BEST_SCORE] <= mem[P_BEST_SCORE + 1] else 1
+    best_score = mem[P_BEST_SCORE + best]
+    target = mem[P_BEST_S + best]
+    sc.out[O_HERE] = here
+    sc.out[O_BEST] = target
+    steer = best_score < here * (1.0 - margin) - 1e-3 and target != 0.0
+    # The motion along n is continuous: its speed changes from the previous step's by at most what
+    # the acceleration limits allow, towards gain * distance (or towards rest when not steering).
+    previous = 0.0
+    room = math.inf
+    for j in range(n):
+        previous += sc.direction[j] * st.dq[j]
+        if sc.direction[j] != 0.0:
+            room = min(room, pr.max_change[j] / abs(sc.direction[j]))
+    wanted = s[S_GAIN] * target if steer else 0.0
+    speed = previous + min(max(wanted - previous, -room), room)
+    t = 1.0
+    dz = sc.candidate
+    for j in range(n):
+        d = speed * sc.direction[j] / wq[j]
+        dz[j] = d
+        if d > 0.0 and sc.z[j] + d > sc.zhi[j]:
+            t = min(t, max(sc.zhi[j] - sc.z[j], 0.0) / d)
+        elif d < 0.0 and sc.z[j] + d < sc.zlo[j]:
+            t = min(t, max(sc.z[j] - sc.zlo[j], 0.0) / -d)
+    sc.out[O_NULL] = t * speed * s[S_RATE]  # the speed along the self-motion [rad/s]
+    for j in range(n):
+        sc.z[j] = min(max(sc.z[j] + t * dz[j], sc.zlo[j]), sc.zhi[j])
+        sc.dq_requested[j] = wq[j] * sc.z[j]
 
 
 @nb.njit(cache=True, inline="always")
@@ -589,7 +712,7 @@ def control_cycle(
             flags |= _bounded_solve(sc, pr, wq, damping, vstate, index)
             if not flags & HELD:
                 # 7. redundancy
-                _redundancy_stage(st, sc, pr, wq, vstate, index)
+                _redundancy_stage(frames, Tt, st, sc, pr, wq, vstate, index)
                 flags |= _held_flags(vstate, which, n)
             for i in range(n):
                 sc.dq[i] = sc.dq_requested[i]
