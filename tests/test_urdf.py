@@ -406,9 +406,12 @@ def test_urdf_error_names_the_file_and_reason(tmp_path):
     assert str(err) == f"{path}: {err.reason}"
 
 
-def test_mimic_joint_on_chain_is_refused_with_names():
-    with pytest.raises(URDFError, match="joint 'j2' mimics joint 'j1'; mimic joints are not supported"):
-        Robot.from_urdf(arm(extra='<mimic joint="j1" multiplier="2"/>'))
+def test_mimic_joint_on_chain_follows_its_master():
+    # More in test_mimic.py: j2 = 2 j1 leaves one variable, whose Jacobian column sums both joints'.
+    robot = Robot.from_urdf(arm(extra='<mimic joint="j1" multiplier="2"/>'))
+    assert robot.n == 1
+    assert robot.joint_names == ("j1",)
+    assert robot.joints[1].mimic is not None and robot.joints[1].mimic.multiplier == 2.0
 
 
 def test_string_sources_are_labelled():
@@ -701,10 +704,18 @@ HOSTILE: dict[str, tuple[Case, type[RobustikError], str]] = {
         "joint 'j2' (from 'l1' to 'l2') is floating",
     ),
     "planar_joint_on_chain": (text(arm(jtype="planar")), URDFError, "is planar; only revolute"),
-    "mimic_joint_on_chain": (
-        text(arm(extra='<mimic joint="j1"/>')),
+    "mimic_of_a_mimic_cycle": (
+        text(
+            robot(
+                link("base"),
+                link("l1"),
+                link("l2"),
+                joint("j1", "base", "l1", extra='<mimic joint="j2"/>'),
+                joint("j2", "l1", "l2", extra='<mimic joint="j1"/>'),
+            )
+        ),
         URDFError,
-        "mimic joints are not supported",
+        "mimic joints form a cycle: j1 -> j2 -> j1",
     ),
     "only_fixed_joints": (
         text(robot(link("a"), link("b"), joint("j", "a", "b", "fixed"))),

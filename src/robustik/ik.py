@@ -191,7 +191,7 @@ def _solve_one(
     of ``q_out`` itself. ``fp`` and ``ip`` hold the parameters (layout ``_F_*`` and ``_I_*``);
     ``stream`` starts the target's random stream. See the module docstring for the algorithm.
     """
-    n = frames.shape[0] - 1
+    n = lower.shape[0]  # the chain's variables (fewer than its joints with mimic joints)
     tol_pos = fp[_F_TOL_POS]
     tol_rot = fp[_F_TOL_ROT]
     lam = fp[_F_LAMBDA]

@@ -1,5 +1,5 @@
-"""The serial-chain model: :class:`Robot`, :class:`Joint`, and the DH and URDF constructors."""
+"""The serial-chain model: :class:`Robot`, :class:`Joint`, :class:`Mimic`; DH, URDF and MJCF constructors."""
 
-from robustik.model.robot import Joint, JointType, Robot
+from robustik.model.robot import Joint, JointType, Mimic, Robot
 
-__all__ = ["Joint", "JointType", "Robot"]
+__all__ = ["Joint", "JointType", "Mimic", "Robot"]

@@ -7,9 +7,17 @@ The chain is stored in a normalised form in which every joint moves along or abo
 where ``F_k`` are constant transforms and ``M_i`` is ``Rz(q_i)`` (revolute) or ``Tz(q_i)`` (prismatic).
 Any joint axis is brought to z by a constant rotation folded into the neighbouring ``F`` (see
 :mod:`robustik.model.robot`), so the kernel never needs Rodrigues' formula and the DH and URDF models
-share one code path. ``frames`` (n + 1, 13) holds each ``F_k`` as 12 numbers, the rotation row-major
-then the translation, and in column 12 the kind of joint k (0 revolute, 1 prismatic; unused in the
-last row). Few arguments keep the call from Python cheap (each array argument costs ~50 ns).
+share one code path. ``frames`` (m + 1, 16) holds each ``F_k`` as 12 numbers, the rotation row-major
+then the translation, and in column 12 the kind of joint k (0 revolute, 1 prismatic). Few arguments
+keep the call from Python cheap (each array argument costs ~50 ns).
+
+Mimic joints: the chain's m joints are driven by n <= m variables, joint k by ``q_k = a_k q[v_k] + b_k``
+(URDF ``<mimic>``: multiplier a, offset b). Column 13 holds ``v_k``, column 14 ``a_k`` (the offset is
+folded into ``F_k``, since ``M(a q + b) = M(b) M(a q)`` about one axis), column 15 is 1 for the first
+joint that a variable drives. Column 12 of the last row is :data:`COUPLED` when some joint is not
+driven one to one by its own variable, :data:`PLAIN` otherwise (columns 13-15 then say v_k = k,
+a_k = 1); a plain chain takes the walk below unchanged, a coupled one :func:`_chain_coupled`, where
+the Jacobian column of a variable sums the columns of the joints it drives, each times a_k.
 
 The Jacobian's columns are ``[z_i x (p_tip - o_i); z_i]`` for a revolute joint and ``[z_i; 0]`` for a
 prismatic one, with ``z_i`` and ``o_i`` the joint's axis and origin in the base frame: linear velocity
@@ -36,10 +44,21 @@ import numpy as np
 
 from robustik.spatial import FloatArray
 
-__all__ = ["PRISMATIC", "REVOLUTE", "SINCOS_MAX", "chain_batch", "chain_single", "sincos"]
+__all__ = [
+    "COUPLED",
+    "PLAIN",
+    "PRISMATIC",
+    "REVOLUTE",
+    "SINCOS_MAX",
+    "chain_batch",
+    "chain_single",
+    "sincos",
+]
 
 REVOLUTE = 0
 PRISMATIC = 1
+PLAIN = 0
+COUPLED = 1
 
 # Reassociation and fused multiply-add let LLVM vectorise the 3 x 3 products (about 30% faster); the
 # no-NaN / no-inf assumptions are left out so that the finiteness check on q stays meaningful.
@@ -182,9 +201,11 @@ def _chain(frames: FloatArray, q: FloatArray, T: FloatArray, J: FloatArray, A: F
 
     ``J`` (6, n) receives the geometric Jacobian; ``A`` (n, 6) each joint's origin and axis in the
     base frame. Pass (6, 0) and (0, 6) arrays to skip them. Returns 0, or 1 when ``q`` holds NaN or
-    inf (the outputs are then meaningless).
+    inf (the outputs are then meaningless). A chain with mimic joints goes to :func:`_chain_coupled`.
     """
     n = frames.shape[0] - 1
+    if frames[n, 12] != PLAIN:
+        return _chain_coupled(frames, q, T, J, A)
     want_j = J.shape[1] == n
     want_a = A.shape[0] == n
     F = _frame_of(frames[0])
@@ -213,6 +234,64 @@ def _chain(frames: FloatArray, q: FloatArray, T: FloatArray, J: FloatArray, A: F
                 J[0, i], J[1, i], J[2, i] = _lever(
                     J[3, i], J[4, i], J[5, i], F[9] - J[0, i], F[10] - J[1, i], F[11] - J[2, i]
                 )
+    return 0
+
+
+@nb.njit(cache=True, fastmath=_FASTMATH)
+def _chain_coupled(frames: FloatArray, q: FloatArray, T: FloatArray, J: FloatArray, A: FloatArray) -> int:
+    """:func:`_chain` for a chain whose m joints are driven by the n variables ``q`` through columns 13-15.
+
+    A revolute joint k adds ``a_k [z_k x (p - o_k); z_k]`` to the column of its variable, a prismatic
+    one ``a_k [z_k; 0]``. Since ``z x (p - o) = z x p - z x o``, the walk sums ``a_k z_k`` into the
+    angular rows and ``-a_k z_k x o_k`` into the linear rows, and adds ``(sum a_k z_k) x p`` once the
+    tip ``p`` is known: no scratch array. ``A`` receives, per variable, the origin and axis of the first
+    joint it drives.
+    """
+    m = frames.shape[0] - 1
+    n = q.shape[0]
+    want_j = J.shape[1] == n
+    want_a = A.shape[0] == n
+    for v in range(n):
+        if not math.isfinite(q[v]):
+            return 1
+    if want_j:
+        for v in range(n):
+            for r in range(6):
+                J[r, v] = 0.0
+    F = _frame_of(frames[0])
+    for k in range(m):
+        v = np.int64(frames[k, 13])
+        a = frames[k, 14]
+        revolute = frames[k, 12] == REVOLUTE
+        if want_j:
+            if revolute:
+                cx, cy, cz = _lever(F[2], F[5], F[8], F[9], F[10], F[11])
+                J[0, v] -= a * cx
+                J[1, v] -= a * cy
+                J[2, v] -= a * cz
+                J[3, v] += a * F[2]
+                J[4, v] += a * F[5]
+                J[5, v] += a * F[8]
+            else:
+                J[0, v] += a * F[2]
+                J[1, v] += a * F[5]
+                J[2, v] += a * F[8]
+        if want_a and frames[k, 15] != 0.0:
+            A[v, 0], A[v, 1], A[v, 2] = F[9], F[10], F[11]
+            A[v, 3], A[v, 4], A[v, 5] = F[2], F[5], F[8]
+        if revolute:
+            s, c = sincos(a * q[v])
+            F = _turn(F, c, s)
+        else:
+            F = _slide(F, a * q[v])
+        F = _then(F, frames[k + 1])
+    _store_pose(F, T)
+    if want_j:
+        for v in range(n):
+            lx, ly, lz = _lever(J[3, v], J[4, v], J[5, v], F[9], F[10], F[11])
+            J[0, v] += lx
+            J[1, v] += ly
+            J[2, v] += lz
     return 0
 
 
@@ -305,6 +384,16 @@ def _chain_lanes(
                     Jb[3, i], Jb[4, i], Jb[5, i] = 0.0, 0.0, 0.0
 
 
+@nb.njit(cache=True, parallel=True)
+def _batch_coupled(frames: FloatArray, Q: FloatArray, T: FloatArray, J: FloatArray, A: FloatArray) -> None:
+    """:func:`chain_batch` for a chain with mimic joints: :func:`_chain_coupled` per configuration."""
+    last_j = J.shape[0] - 1  # 0 for a placeholder
+    last_a = A.shape[0] - 1
+    for b in nb.prange(Q.shape[0]):
+        i = np.int64(b)
+        _chain_coupled(frames, Q[i], T[i], J[min(i, last_j)], A[min(i, last_a)])
+
+
 @nb.njit(cache=True, parallel=True, fastmath=_FASTMATH)
 def chain_batch(frames: FloatArray, Q: FloatArray, T: FloatArray, J: FloatArray, A: FloatArray) -> None:
     """A batch: ``Q`` (N, n), ``T`` (N, 4, 4), ``J`` (N, 6, n) and ``A`` (N, n, 6).
@@ -314,6 +403,9 @@ def chain_batch(frames: FloatArray, Q: FloatArray, T: FloatArray, J: FloatArray,
     """
     n = frames.shape[0] - 1
     N = Q.shape[0]
+    if frames[n, 12] != PLAIN:  # mimic joints: one configuration at a time
+        _batch_coupled(frames, Q, T, J, A)
+        return
     for blk in nb.prange((N + LANES - 1) // LANES):
         S = np.empty((14 + 6 * n, LANES))
         b0 = blk * LANES

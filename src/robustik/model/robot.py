@@ -13,10 +13,10 @@ import numpy as np
 import numpy.typing as npt
 
 from robustik.errors import InvalidInput, InvalidParameter, ModelError
-from robustik.model.kinematics import PRISMATIC, REVOLUTE, chain_batch, chain_single
+from robustik.model.kinematics import COUPLED, PLAIN, PRISMATIC, REVOLUTE, chain_batch, chain_single
 from robustik.spatial import FloatArray
 
-__all__ = ["Joint", "JointType", "Robot"]
+__all__ = ["Joint", "JointType", "Mimic", "Robot"]
 
 JointType = Literal["revolute", "prismatic", "continuous"]
 _JOINT_TYPES = ("revolute", "prismatic", "continuous")
@@ -34,6 +34,30 @@ def _as_transform(value: npt.ArrayLike | None, what: str) -> FloatArray:
 
 
 @dataclass(frozen=True)
+class Mimic:
+    """A joint that follows another: ``q_joint = multiplier * q_master + offset`` (URDF ``<mimic>``).
+
+    Attributes:
+        joint: The master joint's name.
+        multiplier: [rad/rad], [m/m], [m/rad] or [rad/m] by the two joints' types.
+        offset: [rad] or [m], by the mimic joint's type.
+    """
+
+    joint: str
+    multiplier: float = 1.0
+    offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.joint, str) or not self.joint:
+            raise ModelError(f"a mimic needs the master joint's name, got {self.joint!r}")
+        for what in ("multiplier", "offset"):
+            value = getattr(self, what)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ModelError(f"mimic of {self.joint!r}: {what} must be a finite number, got {value!r}")
+            object.__setattr__(self, what, float(value))
+
+
+@dataclass(frozen=True)
 class Joint:
     """One moving joint of a serial chain.
 
@@ -46,6 +70,8 @@ class Joint:
         lower: Lower limit [rad] or [m]; ``-inf`` for a continuous joint.
         upper: Upper limit [rad] or [m]; ``+inf`` for a continuous joint.
         max_speed: Speed limit [rad/s] or [m/s], ``inf`` when unknown.
+        mimic: When set, the joint is no variable of its own: it follows its master (see
+            :class:`Mimic`), and the master's limits and speed apply (its own are kept, unused).
     """
 
     name: str
@@ -55,8 +81,11 @@ class Joint:
     lower: float = -math.inf
     upper: float = math.inf
     max_speed: float = math.inf
+    mimic: Mimic | None = None
 
     def __post_init__(self) -> None:
+        if self.mimic is not None and not isinstance(self.mimic, Mimic):
+            raise ModelError(f"joint {self.name!r}: mimic must be a Mimic, got {type(self.mimic).__name__}")
         if self.type not in _JOINT_TYPES:
             raise ModelError(f"joint {self.name!r}: unknown type {self.type!r}; known types: {_JOINT_TYPES}")
         origin = _as_transform(self.origin, f"joint {self.name!r} origin")
@@ -107,28 +136,84 @@ def _rotation_to_z(axis: FloatArray) -> FloatArray:
     return C
 
 
-class Robot:
-    """A serial chain of revolute, prismatic and continuous joints.
+def _rotation_z(angle: float) -> FloatArray:
+    c, s = math.cos(angle), math.sin(angle)
+    R = np.eye(4)
+    R[0, 0], R[0, 1], R[1, 0], R[1, 1] = c, -s, s, c
+    return R
 
-    Build one with :meth:`from_dh`, :meth:`from_urdf` or a function of :mod:`robustik.robots`, or
-    directly from a list of :class:`Joint`.
+
+def _translation_z(d: float) -> FloatArray:
+    T = np.eye(4)
+    T[2, 3] = d
+    return T
+
+
+def _resolve_mimics(
+    joints: tuple[Joint, ...], masters: tuple[Joint, ...]
+) -> list[tuple[Joint, float, float]]:
+    """For each chain joint, ``(variable, a, b)``: its position is ``a * q[variable] + b``.
+
+    A mimic of a mimic composes (``a2 (a1 q + b1) + b2``); a master that is neither on the chain nor
+    in ``masters``, a cycle of mimics, or a master in ``masters`` that nothing mimics is an error.
+    """
+    by_name = {j.name: j for j in (*joints, *masters)}
+    out = []
+    used: set[str] = set()
+    for j in joints:
+        a, b, cur, seen = 1.0, 0.0, j, [j.name]
+        while cur.mimic is not None:
+            master = by_name.get(cur.mimic.joint)
+            if master is None:
+                raise ModelError(
+                    f"joint {cur.name!r} mimics {cur.mimic.joint!r}, which is neither on the chain nor among "
+                    "the masters given"
+                )
+            a, b = a * cur.mimic.multiplier, a * cur.mimic.offset + b
+            if master.name in seen:
+                raise ModelError(f"mimic joints form a cycle: {' -> '.join([*seen, master.name])}")
+            seen.append(master.name)
+            cur = master
+        used.update(seen)
+        out.append((cur, a, b))
+    unused = [m.name for m in masters if m.name not in used]
+    if unused:
+        raise ModelError(f"masters {unused} drive no joint of the chain")
+    return out
+
+
+class Robot:
+    """A serial chain of revolute, prismatic and continuous joints, some of which may mimic others.
+
+    Build one with :meth:`from_dh`, :meth:`from_urdf`, :meth:`from_mjcf` or a function of
+    :mod:`robustik.robots`, or directly from a list of :class:`Joint`.
 
     Args:
-        joints: The moving joints, base to tip.
+        joints: The moving joints, base to tip; a joint with a :class:`Mimic` follows its master.
         tip: (4, 4) transform from the last joint's moving frame to the tip frame.
         name: A name for messages and reports.
         links: Names of the chain's links, base to tip (for messages); defaults to generic names.
+        masters: Joints off the chain that a joint of the chain mimics (a gripper's master finger):
+            each becomes a variable of the chain; only its name, type, limits and speed matter.
+
+    The chain's variables are its joints that mimic none, and the masters of the others, in the order
+    of the first joint each drives (as in Pinocchio's mimic joints): ``q`` has one entry per variable,
+    a mimic joint moves by ``multiplier * q[master] + offset``, and its Jacobian column adds to its
+    master's (times the multiplier). Without mimic joints the variables are the joints.
 
     Attributes:
-        n: Number of joints.
-        joint_names: Joint names, base to tip.
-        joint_types: Joint types, base to tip.
+        n: Number of variables (of joints, without mimic joints).
+        joints: Every moving joint of the chain, base to tip, mimic joints included.
+        joint_names: Variable names, base to tip.
+        joint_types: Variable types, base to tip.
+        joint_variables: For each of ``joints``, the index of the variable that drives it.
         lower: (n,) lower limits, ``-inf`` for continuous joints (read-only).
         upper: (n,) upper limits, ``+inf`` for continuous joints (read-only).
         max_speed: (n,) speed limits [rad/s or m/s], ``inf`` where unknown (read-only).
         reach: An upper bound [m] of the distance from the base origin to the tip origin over all
             configurations within the limits: the sum of the lengths of the constant translations
-            along the chain plus the largest travel of each prismatic joint. Used for the task
+            along the chain plus the largest travel of each prismatic joint (of a mimic joint, over its
+            master's range; over its own where that is unbounded). Used for the task
             weighting NORM = pi / reach of the paper's equation (30).
     """
 
@@ -139,49 +224,73 @@ class Robot:
         *,
         name: str = "robot",
         links: Sequence[str] | None = None,
+        masters: Sequence[Joint] = (),
     ) -> None:
         joints = tuple(joints)
+        masters = tuple(masters)
         if not joints:
             raise ModelError("a robot needs at least one moving joint")
-        for j in joints:
+        for j in (*joints, *masters):
             if not isinstance(j, Joint):
                 raise ModelError(f"expected Joint objects, got {type(j).__name__}")
-        names = [j.name for j in joints]
+        names = [j.name for j in (*joints, *masters)]
         duplicates = sorted(name for name, count in Counter(names).items() if count > 1)
         if duplicates:
             raise ModelError(f"joint names must be unique; repeated: {duplicates}")
-        n = len(joints)
+        drives = _resolve_mimics(joints, masters)
+        variables: list[Joint] = []
+        index: dict[str, int] = {}
+        first = []
+        for master, _, _ in drives:
+            first.append(master.name not in index)
+            if first[-1]:
+                index[master.name] = len(variables)
+                variables.append(master)
+        n = len(variables)
         self.name = name
         self.joints = joints
         self.n = n
-        self.joint_names = tuple(names)
-        self.joint_types: tuple[JointType, ...] = tuple(j.type for j in joints)
-        self.links = tuple(links) if links is not None else ("base", *names, "tip")
+        self.joint_names = tuple(v.name for v in variables)
+        self.joint_types: tuple[JointType, ...] = tuple(v.type for v in variables)
+        self.joint_variables = tuple(index[master.name] for master, _, _ in drives)
+        self.links = tuple(links) if links is not None else ("base", *(j.name for j in joints), "tip")
         self.tip = _as_transform(tip, "tip transform")
         self.tip.setflags(write=False)
-        self.lower = self._frozen([j.lower for j in joints])
-        self.upper = self._frozen([j.upper for j in joints])
-        self.max_speed = self._frozen([j.max_speed for j in joints])
+        self.lower = self._frozen([v.lower for v in variables])
+        self.upper = self._frozen([v.upper for v in variables])
+        self.max_speed = self._frozen([v.max_speed for v in variables])
 
-        # Normalised chain (see robustik.model.kinematics): every axis brought to z.
-        frames = np.zeros((n + 1, 13))
+        # Normalised chain (see robustik.model.kinematics): every axis brought to z, offsets folded in.
+        m = len(joints)
+        frames = np.zeros((m + 1, 16))
         previous_c_inv = np.eye(4)
         reach = 0.0
-        for i, j in enumerate(joints):
+        plain = n == m
+        for k, (j, (master, a, b)) in enumerate(zip(joints, drives, strict=True)):
             C = _rotation_to_z(j.axis)
             F = previous_c_inv @ j.origin @ C
-            frames[i, :9] = F[:3, :3].ravel()
-            frames[i, 9:12] = F[:3, 3]
-            frames[i, 12] = PRISMATIC if j.type == "prismatic" else REVOLUTE
+            if b != 0.0:
+                F = F @ (_translation_z(b) if j.type == "prismatic" else _rotation_z(b))
+            frames[k, :9] = F[:3, :3].ravel()
+            frames[k, 9:12] = F[:3, 3]
+            frames[k, 12] = PRISMATIC if j.type == "prismatic" else REVOLUTE
+            frames[k, 13] = self.joint_variables[k]
+            frames[k, 14] = a
+            frames[k, 15] = 1.0 if first[k] else 0.0
+            plain = plain and self.joint_variables[k] == k and a == 1.0 and b == 0.0
             reach += float(np.linalg.norm(j.origin[:3, 3]))
             if j.type == "prismatic":
-                reach += max(abs(j.lower), abs(j.upper))
+                travel = max(abs(a * master.lower + b), abs(a * master.upper + b))
+                # A slide that follows a continuous joint: its own (finite) limits bound it.
+                reach += travel if math.isfinite(travel) else max(abs(j.lower), abs(j.upper))
             previous_c_inv = C.T
         F = previous_c_inv @ self.tip
-        frames[n, :9] = F[:3, :3].ravel()
-        frames[n, 9:12] = F[:3, 3]
+        frames[m, :9] = F[:3, :3].ravel()
+        frames[m, 9:12] = F[:3, 3]
+        frames[m, 12] = PLAIN if plain else COUPLED
         reach += float(np.linalg.norm(self.tip[:3, 3]))
         self.reach = reach
+        self._coupling = (self._frozen([a for _, a, _ in drives]), self._frozen([b for _, _, b in drives]))
         frames.setflags(write=False)
         self._frames = frames
         # Placeholders for outputs that a call does not want.
@@ -189,6 +298,19 @@ class Robot:
         self._no_a = np.empty((0, 6))
         self._no_j_batch = np.empty((1, 6, 0))
         self._no_a_batch = np.empty((1, 0, 6))
+
+    def chain_q(self, q: npt.ArrayLike) -> FloatArray:
+        """The position of every joint of :attr:`joints` (mimic joints included) for variables ``q``.
+
+        Args:
+            q: (..., n) variables.
+
+        Returns:
+            (..., m) joint positions, ``multiplier * q[master] + offset`` for a mimic joint.
+        """
+        qa = self._check_q(q)
+        a, b = self._coupling
+        return a * qa[..., list(self.joint_variables)] + b
 
     @staticmethod
     def _frozen(values: Sequence[float]) -> FloatArray:

@@ -12,7 +12,7 @@ Everything else the chain needs comes from yourdfpy's public model (``URDF.joint
 axis, limit, mimic), which reads the tree written out again (without DOCTYPE, comments or processing
 instructions), without scene graph and without meshes, so missing mesh files and ``package://`` URIs
 do not matter. The values of the joints on the path are then checked (finite origin, axis and limits,
-a limit where one is required, no floating, planar or mimic joint); yourdfpy reads every element, so a
+a limit where one is required, no floating or planar joint); yourdfpy reads every element, so a
 value it cannot read anywhere is an error, but values it can read off the path are not checked. Where
 yourdfpy would silently read wrong numbers, a small check of the raw text of the path's joints remains
 (:func:`_check_chain_text`).
@@ -29,6 +29,7 @@ import io
 import math
 import os
 import stat
+import warnings
 from collections import Counter
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -38,7 +39,7 @@ import numpy as np
 from robustik.errors import InvalidParameter, ModelError, UnknownLinkError, URDFError
 
 if TYPE_CHECKING:
-    from robustik.model.robot import JointType, Robot
+    from robustik.model.robot import Joint, JointType, Mimic, Robot
 
 __all__ = ["MAX_URDF_BYTES", "robot_from_urdf"]
 
@@ -342,20 +343,17 @@ def _interpret(root: Any, label: str) -> Any:
     return urdf
 
 
-def _chain_joint(j: Any, label: str) -> dict[str, Any]:
-    """Origin, axis, limits and speed of a joint on the chain, from yourdfpy's values, checked."""
+def _chain_joint(j: Any, label: str, known: set[str]) -> dict[str, Any]:
+    """Origin, axis, limits, speed and mimic of a joint on the chain, from yourdfpy's values, checked.
+
+    ``known`` holds the document's joint names: a mimic of another name is dropped with a warning.
+    """
     where = f"joint {_short(j.name)}"
     if j.type not in _CHAIN_TYPES:
         raise URDFError(
             label,
             f"{where} (from {_short(j.parent)} to {_short(j.child)}) is {j.type}; only revolute, continuous, "
             "prismatic and fixed joints can be part of a serial chain (choose a base and tip that avoid it)",
-        )
-    if j.mimic is not None:
-        raise URDFError(
-            label,
-            f"{where} mimics joint {_short(j.mimic.joint or '?')}; mimic joints are not supported on "
-            "the chain (choose a base and tip that avoid it)",
         )
     origin = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=float)  # URDF default
     if not np.isfinite(origin).all():
@@ -394,7 +392,58 @@ def _chain_joint(j: Any, label: str) -> dict[str, Any]:
         if velocity < 0.0:
             raise URDFError(label, f"{where}: the velocity limit must be >= 0, got {velocity}")
         speed = math.inf if velocity == 0.0 else velocity  # 0 is commonly written for "unspecified"
-    return {"origin": origin, "axis": axis / norm, "lower": lower, "upper": upper, "max_speed": speed}
+    values = {"origin": origin, "axis": axis / norm, "lower": lower, "upper": upper, "max_speed": speed}
+    if j.mimic is not None and j.mimic.joint not in known:
+        # As ROS tools do (example-robot-data's Psyonic hands name "index_q1" for "Left_index_q1").
+        warnings.warn(
+            f"{label}: {where} mimics {_short(j.mimic.joint or '')}, which is not a joint of the URDF; "
+            "it moves as a joint of its own",
+            stacklevel=4,
+        )
+    elif j.mimic is not None:
+        values["mimic"] = _mimic(j, label)
+    return values
+
+
+def _mimic(j: Any, label: str) -> Mimic:
+    """The ``<mimic>`` of joint ``j``, checked: a named master, finite multiplier and offset."""
+    from robustik.model.robot import Mimic
+
+    where = f"joint {_short(j.name)}"
+    if not j.mimic.joint:
+        raise URDFError(label, f'{where}: <mimic> needs joint="..." (the master joint)')
+    values = []
+    for what, value, default in (("multiplier", j.mimic.multiplier, 1.0), ("offset", j.mimic.offset, 0.0)):
+        value = default if value is None else float(value)
+        if not math.isfinite(value):
+            raise URDFError(label, f"{where}: <mimic> {what} is {value}, not a finite number")
+        values.append(value)
+    return Mimic(j.mimic.joint, *values)
+
+
+def _masters(urdf: Any, path: list[str], label: str) -> list[Joint]:
+    """The joints off the path that a mimic joint of the path follows (directly or through others)."""
+    from robustik.model.robot import Joint
+
+    on_path = set(path)
+    mimics = [urdf.joint_map[name].mimic for name in path if urdf.joint_map[name].type != "fixed"]
+    wanted = [m.joint for m in mimics if m is not None and m.joint in urdf.joint_map]
+    masters: dict[str, Joint] = {}
+    while wanted:
+        name = wanted.pop()
+        if name in on_path or name in masters:
+            continue
+        j = urdf.joint_map[name]  # _chain_joint dropped the mimics of unknown joints
+        if j.type == "fixed" or j.type not in _CHAIN_TYPES:
+            raise URDFError(label, f"a joint of the chain mimics joint {_short(name)}, which is {j.type}")
+        values = _chain_joint(j, label, set(urdf.joint_map))
+        try:
+            masters[name] = Joint(name=name, type=j.type, **values)
+        except (ModelError, InvalidParameter) as exc:
+            raise URDFError(label, str(exc)) from None
+        if masters[name].mimic is not None:
+            wanted.append(masters[name].mimic.joint)
+    return list(masters.values())
 
 
 # --- the constructor ------------------------------------------------------------------------------
@@ -421,10 +470,13 @@ def robot_from_urdf(
     and ``package://`` URIs are never opened. A ``velocity`` limit becomes the joint's ``max_speed``
     (``inf`` when absent or 0); continuous joints get limits of -inf and +inf; as the URDF
     specification says, a revolute or prismatic ``<limit>`` without ``lower`` or ``upper`` means 0.
+    A ``<mimic>`` joint on the chain follows its master (see :class:`~robustik.model.Robot`); a master
+    off the chain becomes one of the chain's variables, with its own limits and speed.
 
     Raises:
         URDFError: an unreadable, malformed or inconsistent document, or a joint on the chain that a
-            serial chain cannot hold (floating, planar, mimic); the message names the source.
+            serial chain cannot hold (floating, planar, or a mimic of a missing or fixed joint); the
+            message names the source.
         UnknownLinkError: ``base`` or ``tip`` is not a link of the document (the message lists them).
         ModelError: ``base`` is not an ancestor of ``tip``, the tip is ambiguous, or there is no
             moving joint between them.
@@ -500,12 +552,13 @@ def robot_from_urdf(
     path.reverse()
 
     urdf = _interpret(root, label)
+    known_joints = set(urdf.joint_map)
     joints: list[Joint] = []
     pending = np.eye(4)  # fixed transforms since the last moving joint
     for name in path:
         _check_chain_text(elements[name], label)
         j = urdf.joint_map[name]
-        values = _chain_joint(j, label)
+        values = _chain_joint(j, label, known_joints)
         if j.type == "fixed":
             pending = pending @ values["origin"]
             continue
@@ -519,4 +572,9 @@ def robot_from_urdf(
     if not joints:
         raise ModelError(f"{label}: only fixed joints between {base!r} and {tip!r}; the chain cannot move")
     chain_links = [base, *[urdf.joint_map[name].child for name in path]]
-    return Robot(joints, pending, name=urdf.robot.name or "urdf_robot", links=chain_links)
+    masters = _masters(urdf, path, label)
+    try:
+        name = urdf.robot.name or "urdf_robot"
+        return Robot(joints, pending, name=name, links=chain_links, masters=masters)
+    except ModelError as exc:  # a cycle of mimic joints
+        raise URDFError(label, str(exc)) from None
