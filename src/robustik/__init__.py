@@ -7,6 +7,7 @@ from robustik.controller import Controller, StepRecord
 from robustik.errors import (
     InvalidInput,
     InvalidParameter,
+    MJCFError,
     ModelError,
     RobustikError,
     SolverError,
@@ -43,6 +44,7 @@ __all__ = [
     "InvalidInput",
     "InvalidParameter",
     "Joint",
+    "MJCFError",
     "Mayorga",
     "ModelError",
     "NakamuraHanafusa",

@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "InvalidInput",
     "InvalidParameter",
+    "MJCFError",
     "ModelError",
     "RobustikError",
     "SolverError",
@@ -44,6 +45,20 @@ class URDFError(ModelError):
     Attributes:
         source: The file path, or ``"<string>"`` for XML given as text.
         reason: What is wrong, in words a user can act on.
+    """
+
+    def __init__(self, source: str, reason: str) -> None:
+        self.source = source
+        self.reason = reason
+        super().__init__(f"{source}: {reason}")
+
+
+class MJCFError(ModelError):
+    """An MJCF (MuJoCo XML) document that cannot be turned into a serial chain.
+
+    Attributes:
+        source: The file path, or ``"<string>"`` for XML given as text.
+        reason: What is wrong, in words a user can act on (MuJoCo's own message where it refused).
     """
 
     def __init__(self, source: str, reason: str) -> None:

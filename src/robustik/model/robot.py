@@ -375,6 +375,22 @@ class Robot:
             source, base=base, tip=tip, max_bytes=MAX_URDF_BYTES if max_bytes is None else max_bytes
         )
 
+    @classmethod
+    def from_mjcf(
+        cls,
+        source: str | bytes | os.PathLike[str],
+        base: str | None = None,
+        tip: str | None = None,
+        *,
+        max_bytes: int | None = None,
+    ) -> Robot:
+        """A robot from an MJCF file or XML text; see :func:`robustik.model.mjcf.robot_from_mjcf`."""
+        from robustik.model.mjcf import MAX_MJCF_BYTES, robot_from_mjcf
+
+        return robot_from_mjcf(
+            source, base=base, tip=tip, max_bytes=MAX_MJCF_BYTES if max_bytes is None else max_bytes
+        )
+
     # --- kinematics ---------------------------------------------------------------------------
 
     def _check_q(self, q: npt.ArrayLike) -> FloatArray:

@@ -31,6 +31,7 @@ import os
 import stat
 import warnings
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -74,36 +75,43 @@ def _names(names: list[str]) -> str:
 # --- reading and hardening ------------------------------------------------------------------------
 
 
-def _read(source: str | bytes | os.PathLike[str], max_bytes: int) -> tuple[bytes, str]:
-    """The document's bytes and a label for messages (the path, or ``"<string>"``)."""
+def _read(
+    source: str | bytes | os.PathLike[str],
+    max_bytes: int,
+    error: Callable[[str, str], ModelError] = URDFError,
+    kind: str = "URDF",
+) -> tuple[bytes, str]:
+    """The document's bytes and a label for messages (the path, or ``"<string>"``).
+
+    ``error(label, reason)`` builds the exception (MJCF documents are read by the same rules), and
+    ``kind`` names the format in messages.
+    """
     if isinstance(source, (bytes, bytearray, memoryview)):
         data = bytes(source)
         if len(data) > max_bytes:
-            raise URDFError(
-                "<bytes>", f"document of {len(data)} bytes exceeds the limit of {max_bytes} bytes"
-            )
+            raise error("<bytes>", f"document of {len(data)} bytes exceeds the limit of {max_bytes} bytes")
         return data, "<bytes>"
     if isinstance(source, str) and not source.strip("\ufeff \t\r\n"):
-        raise URDFError("<string>", "the document is empty (got an empty string, not XML text or a path)")
+        raise error("<string>", "the document is empty (got an empty string, not XML text or a path)")
     if isinstance(source, str) and source.lstrip("\ufeff \t\r\n").startswith("<"):
         # Every character is at least one byte in UTF-8: refuse a huge text before encoding it.
         if len(source) > max_bytes:
-            raise URDFError("<string>", f"text of {len(source)} characters exceeds the limit of {max_bytes}")
+            raise error("<string>", f"text of {len(source)} characters exceeds the limit of {max_bytes}")
         # lxml refuses white space before an XML declaration; it cannot matter in given text.
         data = source.lstrip("\ufeff \t\r\n").encode("utf-8", errors="surrogatepass")
         if len(data) > max_bytes:
-            raise URDFError("<string>", f"text of {len(data)} bytes exceeds the limit of {max_bytes} bytes")
+            raise error("<string>", f"text of {len(data)} bytes exceeds the limit of {max_bytes} bytes")
         return data, "<string>"
     if not isinstance(source, (str, os.PathLike)):
-        raise URDFError(
+        raise error(
             f"<{type(source).__name__}>",
-            "expected a file path or the URDF text (a string starting with '<'), "
+            f"expected a file path or the {kind} text (a string starting with '<'), "
             f"got {type(source).__name__}",
         )
     try:
         path = Path(source)
     except TypeError as exc:
-        raise URDFError(f"<{type(source).__name__}>", f"not a usable path: {exc}") from None
+        raise error(f"<{type(source).__name__}>", f"not a usable path: {exc}") from None
     label = str(path)
     if not label.isprintable():
         label = repr(label)[1:-1]
@@ -112,22 +120,22 @@ def _read(source: str | bytes | os.PathLike[str], max_bytes: int) -> tuple[bytes
     try:
         info = path.stat()
     except FileNotFoundError:
-        raise URDFError(label, "no such file") from None
+        raise error(label, "no such file") from None
     except (OSError, ValueError) as exc:  # a name too long, a NUL byte, no permission, ...
-        raise URDFError(label, f"cannot open the file: {getattr(exc, 'strerror', None) or exc}") from None
+        raise error(label, f"cannot open the file: {getattr(exc, 'strerror', None) or exc}") from None
     if stat.S_ISDIR(info.st_mode):
-        raise URDFError(label, "is a directory, not a URDF file")
+        raise error(label, f"is a directory, not a {kind} file")
     if not stat.S_ISREG(info.st_mode):
-        raise URDFError(label, "is not a regular file (a device, socket or pipe?)")
+        raise error(label, "is not a regular file (a device, socket or pipe?)")
     if info.st_size > max_bytes:
-        raise URDFError(label, f"file of {info.st_size} bytes exceeds the limit of {max_bytes} bytes")
+        raise error(label, f"file of {info.st_size} bytes exceeds the limit of {max_bytes} bytes")
     try:
         with path.open("rb") as handle:
             data = handle.read(max_bytes + 1)  # the file may have grown since stat()
     except OSError as exc:
-        raise URDFError(label, f"cannot read the file: {exc.strerror or exc}") from None
+        raise error(label, f"cannot read the file: {exc.strerror or exc}") from None
     if len(data) > max_bytes:
-        raise URDFError(label, f"file exceeds the limit of {max_bytes} bytes")
+        raise error(label, f"file exceeds the limit of {max_bytes} bytes")
     return data, label
 
 
