@@ -1,4 +1,8 @@
-"""Built-in robots, each from published parameters (the source is cited in each docstring)."""
+"""Built-in robots, each from published parameters (the source is cited in each docstring), and real arms.
+
+The real arms are the URDFs of the ``example-robot-data`` package, by name: see
+:mod:`robustik.robots.external` and :func:`get`.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +16,7 @@ from robustik.errors import ModelError
 from robustik.model import Robot
 from robustik.spatial import FloatArray, rotz, transl
 
-__all__ = ["PANDA_HAND_TCP", "ROBOTS", "get", "panda", "planar", "puma560", "ur5"]
+__all__ = ["PANDA_HAND_TCP", "ROBOTS", "get", "names", "panda", "planar", "puma560", "ur5"]
 
 _DEG = math.pi / 180.0
 
@@ -126,13 +130,28 @@ def planar(lengths: tuple[float, ...] = (1.0, 1.0), limit: float = math.pi) -> R
 ROBOTS: dict[str, Callable[[], Robot]] = {"puma560": puma560, "ur5": ur5, "panda": panda}
 
 
+def names() -> list[str]:
+    """Every name :func:`get` knows: the built-ins, then the arms of example-robot-data."""
+    from robustik.robots.external import ARMS, URDF_PREFIX
+
+    return [*sorted(ROBOTS), *(URDF_PREFIX + a if a in ROBOTS else a for a in sorted(ARMS))]
+
+
 def get(name: str) -> Robot:
-    """A built-in robot by name.
+    """A robot by name: a built-in DH model, or a real arm's URDF from example-robot-data.
+
+    The built-ins (:data:`ROBOTS`) come first: ``get("panda")`` is the DH model, ``get("urdf:panda")``
+    the Panda's URDF (hand TCP); names that are not built-ins (``"ur10"``, ``"xarm7"``, ...) load the
+    URDF of :data:`robustik.robots.external.ARMS` with its base and tool frames.
 
     Raises:
-        ModelError: an unknown name (the message lists the built-in ones).
+        ModelError: an unknown name (the message lists the known ones), or the example-robot-data
+            package is missing (the message names the extra).
     """
-    try:
+    from robustik.robots.external import ARMS, URDF_PREFIX, load_arm
+
+    if name in ROBOTS:
         return ROBOTS[name]()
-    except KeyError:
-        raise ModelError(f"unknown robot {name!r}; built-in robots: {sorted(ROBOTS)}") from None
+    if name in ARMS or (name.startswith(URDF_PREFIX) and name[len(URDF_PREFIX) :] in ARMS):
+        return load_arm(name)
+    raise ModelError(f"unknown robot {name!r}; known robots: {names()}")
