@@ -50,7 +50,9 @@ def test_names_keep_the_builtins_first():
     names = robots.names()
     assert names[:3] == sorted(robots.ROBOTS)
     assert "urdf:ur5" in names and "ur10" in names and "ur5" in names
-    with pytest.raises(ModelError, match=r"unknown robot 'ur11'; known robots: \[.*'ur10'"):
+    with pytest.raises(
+        ModelError, match=r"unknown robot 'ur11'; built-in robots: .*; arms of example-robot-data: \[.*'ur10'"
+    ):
         robots.get("ur11")
     with pytest.raises(ModelError, match="unknown arm 'urdf:puma560'"):
         external.load_arm("urdf:puma560")

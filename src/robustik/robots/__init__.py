@@ -154,4 +154,7 @@ def get(name: str) -> Robot:
         return ROBOTS[name]()
     if name in ARMS or (name.startswith(URDF_PREFIX) and name[len(URDF_PREFIX) :] in ARMS):
         return load_arm(name)
-    raise ModelError(f"unknown robot {name!r}; known robots: {names()}")
+    arms = [a for a in names() if a not in ROBOTS]
+    raise ModelError(
+        f"unknown robot {name!r}; built-in robots: {sorted(ROBOTS)}; arms of example-robot-data: {arms}"
+    )
