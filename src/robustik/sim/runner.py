@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -15,9 +16,19 @@ from robustik.schemes import Scheme
 from robustik.sim.scenarios import Scenario
 from robustik.spatial import FloatArray, pose_error
 
-__all__ = ["Run", "run_scenario", "scheme_name"]
+__all__ = ["Run", "Slave", "run_scenario", "scheme_name"]
 
 BoolArray = npt.NDArray[np.bool_]
+
+
+class Slave(Protocol):
+    """An arm that follows the joint commands (:class:`robustik.sim.physics.PhysicsSlave`)."""
+
+    def reset(self, q0: FloatArray) -> None:
+        """Put the arm at rest at ``q0``."""
+
+    def follow(self, q_command: FloatArray) -> FloatArray:
+        """Take one command for one control period; return the measured joint positions."""
 
 
 def scheme_name(scheme: Scheme) -> str:
@@ -53,6 +64,7 @@ class Run:
         safety_pos: (N,) tip motion [m] the safety layer removed, ``|J_v (dq* - dq)|`` (first order).
         safety_rot: (N,) rotation [rad] the safety layer removed, ``|J_w (dq* - dq)|``.
         step_ns: (N,) wall time of each ``Controller.step`` [ns] (perf_counter_ns).
+        q_measured: (N, n) the slave's measured joint positions after each step, or ``None`` (ideal).
     """
 
     scenario: Scenario
@@ -78,6 +90,7 @@ class Run:
     safety_pos: FloatArray = field(repr=False)
     safety_rot: FloatArray = field(repr=False)
     step_ns: npt.NDArray[np.int64] = field(repr=False)
+    q_measured: FloatArray | None = field(repr=False, default=None)
 
     @property
     def dt(self) -> float:
@@ -110,6 +123,7 @@ def run_scenario(
     robot: Robot,
     scheme: Scheme | type | None,
     scenario: Scenario,
+    slave: Slave | None = None,
     **controller_options: float | None,
 ) -> Run:
     """Run a scenario in closed loop and record every step.
@@ -119,6 +133,8 @@ def run_scenario(
         scheme: A scheme instance, a scheme class (built with the robot), or ``None`` for the
             controller's default.
         scenario: The commands.
+        slave: An arm that follows the commands (a physics simulation); its measured positions are
+            recorded, and handed to the controller's ``sync`` where the controller has one.
         **controller_options: Passed on to :class:`~robustik.Controller` (``max_speed``,
             ``max_linear_speed``, ``max_angular_speed``, ``correction_budget``,
             ``correction_brake_time``, ``refine``); the rate is the scenario's.
@@ -155,12 +171,20 @@ def run_scenario(
     clock = time.perf_counter_ns
     step = ctrl.step
     targets = scenario.targets
+    measured = None if slave is None else np.empty((N, n))
+    sync = getattr(ctrl, "sync", None) if slave is not None else None
+    if slave is not None:
+        slave.reset(scenario.q0)
     for i in range(N):
         T = targets[i]
         t0 = clock()
         step(T)
         t1 = clock()
         rec = ctrl.last
+        if measured is not None:
+            measured[i] = slave.follow(rec.q)  # type: ignore[union-attr]
+            if sync is not None:  # the controller carries on from the measured arm
+                sync(measured[i])
         step_ns[i] = t1 - t0
         q[i] = rec.q
         dq[i] = rec.dq
@@ -199,4 +223,5 @@ def run_scenario(
         safety_pos=np.linalg.norm(removed[:, :3], axis=1),
         safety_rot=np.linalg.norm(removed[:, 3:], axis=1),
         step_ns=step_ns,
+        q_measured=measured,
     )
