@@ -12,7 +12,7 @@ $(BIN)/python:
 
 # Stamps record which extras were installed, so a second run is quick.
 $(VENV)/.demo-installed: pyproject.toml | $(BIN)/python
-	$(PIP) install --quiet -e ".[urdf,viz]"
+	$(PIP) install --quiet -e ".[urdf,viz,mjcf]"
 	touch $@
 
 $(VENV)/.test-installed: pyproject.toml | $(BIN)/python

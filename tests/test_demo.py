@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import importlib.util
 import json
 import re
 import sys
@@ -46,6 +47,11 @@ def test_demo_quick_writes_the_report(tmp_path, capsys, monkeypatch):
     assert all(r["limit_violations"] == 0 and r["nonfinite"] == 0 for r in data["runs"])
     assert {c["key"] for c in data["claims"]} >= {"exact", "rates", "unreachable", "limit"}
     assert len(data["variants"]) == 6 * 6
+    if importlib.util.find_spec("mujoco") is not None:  # the physics slave, beside the ideal one
+        assert len(data["physics"]) == 6 * 7
+        assert all(0 < t["lag"] < 0.2 and t["pos_max"] > 0 for t in data["physics"])
+        assert "stand-in" in data["meta"]["physics slave"]
+        assert "Physics slave" in (tmp_path / "report.html").read_text()
 
 
 def test_demo_one_scenario_for_a_robot_from_urdf(tmp_path, capsys):
@@ -65,6 +71,9 @@ def test_demo_one_scenario_for_a_robot_from_urdf(tmp_path, capsys):
     assert {r["scenario"] for r in data["runs"]} == {"track"}
     assert "Paper" not in {r["scheme"] for r in data["runs"]}
     assert not list(tmp_path.glob("*.gif"))
+    if importlib.util.find_spec("mujoco") is not None:
+        assert "model: ur5_robot.urdf" in data["meta"]["physics slave"]
+        assert [t["scenario"] for t in data["physics"]] == ["track"] * 6
 
 
 def test_demo_without_matplotlib_says_what_to_install(tmp_path, capsys, monkeypatch):

@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from robustik.commands.common import add_robot_arguments, robot_from_args
 from robustik.errors import RobustikError
@@ -102,6 +105,65 @@ def _variants(robot: Any) -> list[tuple[str, Any, dict[str, Any]]]:
     ]
 
 
+PHYSICS_COLUMNS = (
+    "scenario",
+    "scheme",
+    "ideal max err [mm]",
+    "physics max err [mm]",
+    "physics rms err [mm]",
+    "lag [ms]",
+    "overshoot [deg]",
+    "saturated %",
+    "peak torque / limit",
+)
+"""Columns of the physics slave's table (errors over the reachable steps)."""
+
+
+def _physics_slave(robot: Any, spec: str, rate_hz: float) -> tuple[Any, str]:
+    """The MuJoCo slave of the demo's robot and a note on its model, or ``(None, why not)``."""
+    from robustik import robots
+    from robustik.errors import ModelError
+    from robustik.robots.external import ARMS, URDF_PREFIX
+
+    try:
+        from robustik.sim.physics import PhysicsSlave
+
+        key = spec[len(URDF_PREFIX) :] if spec.startswith(URDF_PREFIX) else spec
+        if spec in robots.ROBOTS:
+            description = None
+        elif key in ARMS:
+            description = ARMS[key].path()
+        else:
+            description = Path(spec)
+        slave = PhysicsSlave(robot, description, rate_hz=rate_hz)
+    except ModelError as exc:
+        return None, f"physics slave skipped: {exc}"
+    s = slave.settings
+    model = (
+        "a stand-in of the chain (aluminium capsule links)" if description is None else str(description.name)
+    )
+    limits = np.array2string(slave.torque_limit, precision=0)
+    return slave, (
+        f"MuJoCo {slave.mujoco_version}, model: {model}; position servos at {s.bandwidth_hz:g} Hz, "
+        f"damping ratio {s.damping_ratio:g}, gravity compensated, torque limits {limits} N m; physics at "
+        f"{slave.physics_hz:g} Hz, the controller at {rate_hz:g} Hz"
+    )
+
+
+def _physics_row(t: Any) -> tuple[str, ...]:
+    return (
+        t.scenario,
+        t.scheme,
+        f"{1000 * t.ideal_pos_max:.3g}",
+        f"{1000 * t.pos_max:.3g}",
+        f"{1000 * t.pos_rms:.3g}",
+        f"{1000 * t.lag:.3g}",
+        f"{math.degrees(t.overshoot):.3g}",
+        f"{100 * t.saturation:.1f}",
+        f"{t.peak_torque_ratio:.2f}",
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the demo; returns 0 (the verdicts are in the report, not in the exit code)."""
     from rich.console import Console
@@ -137,7 +199,10 @@ def run(args: argparse.Namespace) -> int:
         f"{len(schemes)} schemes, ours: [bold]{ours}[/bold] -> {out}/"
     )
     ws = Workspace(robot, seed=args.seed, builtin_regions=None if builtin else False)
-    total = len(names) * (1 + len(schemes) + len(variants) + 4) + len(animated) + 1
+    total = len(names) * (2 + len(schemes) + len(variants) + 4) + len(animated) + 1
+    slave: Any = None
+    physics_note = ""
+    physics = []
     metrics = []
     variant_metrics = []
     figures = []
@@ -160,6 +225,16 @@ def run(args: argparse.Namespace) -> int:
                 runs.append(run_)
                 metrics.append(compute_metrics(run_))
                 progress.advance(task)
+            # The same commands into a MuJoCo simulation of the arm (a physics slave): how it tracks.
+            progress.update(task, description=f"{name}: physics slave")
+            if slave is None and not physics_note:
+                slave, physics_note = _physics_slave(robot, args.robot, sc.rate_hz)
+            if slave is not None and abs(slave.rate_hz - sc.rate_hz) < 1e-9:
+                from robustik.sim.physics import run_with_physics
+
+                for scheme in schemes:
+                    physics.append(run_with_physics(robot, scheme, sc, slave)[1])
+            progress.advance(task)
             for label, scheme, options in variants:
                 progress.update(task, description=f"{name}: {label[:24]}")
                 m = compute_metrics(run_scenario(robot, scheme, sc, **options))
@@ -197,7 +272,11 @@ def run(args: argparse.Namespace) -> int:
             "rate [Hz]": figures[0].scenario.rate_hz if figures else None,
             "compute time before the report [s]": round(elapsed, 2),
         }
-        write_metrics_json(out / "metrics.json", metrics, claims, meta, variant_metrics)
+        meta["physics slave"] = physics_note
+        physics_table = (PHYSICS_COLUMNS, [_physics_row(t) for t in physics])
+        write_metrics_json(
+            out / "metrics.json", metrics, claims, meta, variant_metrics, [t.to_dict() for t in physics]
+        )
         write_html(
             out / "report.html",
             robot_name=robot.name,
@@ -208,6 +287,7 @@ def run(args: argparse.Namespace) -> int:
             figures=figures,
             meta=meta,
             variants=variant_metrics,
+            physics=physics_table,
         )
         progress.advance(task)
 
@@ -223,6 +303,15 @@ def run(args: argparse.Namespace) -> int:
         tab.add_row(*row, style=style)
     # A table this wide is cut at 80 columns when the output is not a terminal: print it wide.
     Console(width=max(console.width, 170)).print(tab)
+    if physics:
+        ptab = Table(title=f"{robot.name}: physics slave (MuJoCo) against the ideal one ({physics_note})")
+        for col in PHYSICS_COLUMNS:
+            ptab.add_column(col, justify="left" if col in ("scenario", "scheme") else "right")
+        for t in physics:
+            ptab.add_row(*_physics_row(t), style="bold" if t.scheme == ours else None)
+        Console(width=max(console.width, 170)).print(ptab)
+    else:
+        console.print(physics_note)
     colours = {"holds": "green", "partly": "yellow", "fails": "red", "not run": "dim"}
     for c in claims:
         console.print(f"[{colours[c.verdict]}]{c.verdict:>7}[/] {c.key}: {c.evidence[0]}")

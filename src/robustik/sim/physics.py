@@ -219,6 +219,7 @@ class PhysicsSlave:
             act.trntype = mujoco.mjtTrn.mjTRN_JOINT
             act.set_to_position(kp=float(self.kp[i]), kv=float(self.kv[i]))
         self._mujoco = mujoco
+        self.mujoco_version: str = mujoco.__version__
         self.model = model = spec.compile()
         self.data = mujoco.MjData(model)
         self._qadr = qadr

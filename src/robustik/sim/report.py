@@ -78,12 +78,14 @@ def write_metrics_json(
     claims: Sequence[Claim],
     meta: Mapping[str, Any],
     variants: Sequence[Metrics] = (),
+    physics: Sequence[Mapping[str, Any]] = (),
 ) -> Path:
-    """``metrics.json``: the settings, every run's metrics, the claims' verdicts, and the variants."""
+    """``metrics.json``: the settings, every run's metrics, the claims' verdicts, the variants and physics."""
     payload = {
         "meta": dict(meta),
         "runs": [m.to_dict() for m in metrics],
         "variants": [m.to_dict() for m in variants],
+        "physics": [dict(t) for t in physics],
         "claims": [
             {"key": c.key, "quote": c.quote, "verdict": c.verdict, "evidence": list(c.evidence)}
             for c in claims
@@ -143,6 +145,7 @@ def write_html(
     figures: Sequence[ScenarioFigures],
     meta: Mapping[str, Any],
     variants: Sequence[Metrics] = (),
+    physics: tuple[Sequence[str], Sequence[Sequence[str]]] | None = None,
 ) -> Path:
     """Write the self-contained HTML report.
 
@@ -156,6 +159,7 @@ def write_html(
         figures: Per scenario, the images and the animation to embed.
         meta: Settings and environment to print in the header.
         variants: Metrics of ours with other parameters than the defaults (a sensitivity table).
+        physics: ``(columns, rows)`` of the physics slave's tracking, beside the ideal slave's error.
     """
     e = html.escape
     parts = [
@@ -196,6 +200,25 @@ def write_html(
             by_scenario.setdefault(v.scenario, []).append(v)
         rows = [m for group in by_scenario.values() for m in group]
         parts.append(_table_html(rows, ours))
+    if physics is not None:
+        columns, rows = physics
+        parts.append("<h2>Physics slave: the same commands into a MuJoCo simulation of the arm</h2>")
+        parts.append(
+            f"<p class='small'>{e(str(meta.get('physics slave', '')))}. Tip errors of the simulated arm "
+            "(forward kinematics of its measured joints) beside those of the ideal slave; lag: the delay "
+            "that best aligns the measured joints with the commands; overshoot: the largest distance a joint "
+            "ran ahead of its command; saturated: control periods with a joint at its torque limit.</p>"
+        )
+        if rows:
+            head = "".join(f"<th>{e(c)}</th>" for c in columns)
+            ours_row = ' class="ours"'
+            body = "".join(
+                f"<tr{ours_row if row[1] == ours else ''}>"
+                + "".join(f"<td>{e(x)}</td>" for x in row)
+                + "</tr>"
+                for row in rows
+            )
+            parts.append(f"<table><tr>{head}</tr>{body}</table>")
     parts.append("<h2>Metrics</h2>")
     parts.append(
         "<p class='small'>req. speed / limit: the largest joint speed the scheme asked for, before the "
