@@ -16,7 +16,13 @@ from robustik.errors import ModelError
 from robustik.robots.external import example_robot_data_urdf
 
 SCRIPT = Path(__file__).parent.parent / "benchmarks" / "bench_ik.py"
-MODULES = {"rtb": "roboticstoolbox", "pinocchio": "pinocchio", "ikpy": "ikpy", "kdl": "PyKDL"}
+MODULES = {
+    "tracik": "trac_ik",
+    "rtb": "roboticstoolbox",
+    "pinocchio": "pinocchio",
+    "ikpy": "ikpy",
+    "kdl": "PyKDL",
+}
 
 
 def installed(solver: str) -> bool:
@@ -29,7 +35,20 @@ def test_benchmark_script_runs_with_the_installed_peers(tmp_path: Path) -> None:
     except ModelError:
         pytest.skip("the benchmark loads example-robot-data URDFs")
     result = subprocess.run(
-        [sys.executable, str(SCRIPT), "--targets", "3", "--slow-targets", "1", "--out-dir", str(tmp_path)],
+        [
+            sys.executable,
+            str(SCRIPT),
+            "--targets",
+            "3",
+            "--slow-targets",
+            "1",
+            "--out-dir",
+            str(tmp_path),
+            "--robots",
+            "panda",
+            "ur5",
+            "puma560",
+        ],  # fmt: skip
         capture_output=True,
         text=True,
         timeout=300,
@@ -76,3 +95,27 @@ def test_urdf_export_round_trips(tmp_path: Path) -> None:
         q = robot.random_q(np.random.default_rng(0), 20)
         np.testing.assert_allclose(again.fk(q), robot.fk(q), atol=1e-12)
         np.testing.assert_array_equal(again.lower, robot.lower)
+
+
+def test_tracik_adapter_sets_the_panda_limits_it_misreads(tmp_path: Path) -> None:
+    import numpy as np
+
+    pytest.importorskip("trac_ik")
+    from robustik.commands.bench import _judge, _tracik_peer, load_robots
+
+    try:
+        (br,) = load_robots(["panda"], tmp_path)
+    except ModelError:
+        pytest.skip("the benchmark loads example-robot-data URDFs")
+    peer = _tracik_peer(br, 0.05, 1e-5)  # a generous timeout: this checks answers, not speed
+    # The wheel reads the <safety_controller> soft limits as 0: the ranges collapse to [0, 0].
+    assert "limits read as [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]" in peer.settings
+    robot = br.robot
+    rng = np.random.default_rng(3)
+    for q in robot.random_q(rng, 3):
+        np.testing.assert_allclose(peer.fk(q), robot.fk(q), atol=1e-12)
+    targets = robot.fk(robot.random_q(rng, 20))
+    seeds = robot.random_q(rng, 20)
+    q = np.array([peer.solve(T, q0) for T, q0 in zip(targets, seeds, strict=True)])
+    _, solved, inside = _judge(robot, targets, q, np.zeros(20), 1e-5, 1.0)
+    assert solved >= 0.9 and inside == solved  # every answer it gives lies within the limits

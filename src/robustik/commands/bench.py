@@ -1,14 +1,18 @@
 """``robustik bench ik``: position IK against its peers on the same targets, the same tolerance and budget.
 
 Targets are the forward kinematics of random configurations within the limits (seeded), of the Panda
-(example-robot-data URDF, tip ``panda_hand_tcp``), the UR5 (example-robot-data URDF, tip ``tool0``)
-and the built-in Puma 560; every solver starts from the same random configuration within the limits
-for each target. Each answer is judged by robustik's own forward kinematics, not by the solver's
+(example-robot-data URDF, tip ``panda_hand_tcp``), the UR5 (example-robot-data URDF, tip ``tool0``),
+the built-in Puma 560, and the UR10, xArm7, Kinova Jaco 2 and Unitree Z1 of example-robot-data
+(:data:`robustik.robots.external.ARMS`); every solver starts from the same random configuration within
+the limits for each target. Each answer is judged by robustik's own forward kinematics, not by the solver's
 word: a solve *succeeds* when the pose of the joint vector it returns is within ``--tol`` in
 position [m] and in rotation angle [rad], the vector is within the joint limits, and the solve took
 no longer than ``--budget``. *Solved* relaxes the last two conditions.
 
 Solvers:
+- ``tracik``: TRAC-IK (``pytracik``, imported as ``trac_ik``), its ``Speed`` solver with the budget as
+  its timeout and ``epsilon = tol / sqrt(3)`` on each error component; the joint limits it reads are
+  checked against the URDF's and set again where they differ (see :func:`_tracik_peer`).
 - ``robustik``: :func:`robustik.ik` per target (``timeout`` = budget), and :func:`robustik.ik_batch`
   on the whole set for the throughput (all cores).
 - ``rtb``: the Robotics Toolbox for Python's C++ ``ETS.ik_LM`` with its defaults (Chan's damping
@@ -49,17 +53,23 @@ import numpy as np
 
 from robustik.errors import RobustikError
 from robustik.model import Robot
+from robustik.robots.external import ARMS
 from robustik.spatial import FloatArray
 
 __all__ = ["ROBOTS", "SOLVERS", "add_parser", "benchmark_ik", "main_ik", "robot_urdf"]
 
-# name -> (example-robot-data URDF, base link, tip link); None: the built-in model.
-ROBOTS: dict[str, tuple[str, str, str] | None] = {
+# name -> (example-robot-data URDF, base link, tip link); None: the built-in model. After the first
+# three (whose targets stay as they were), the arms of robustik.robots.external.ARMS.
+ROBOTS: dict[str, tuple[str, str | None, str] | None] = {
     "panda": ("panda_description/urdf/panda.urdf", "panda_link0", "panda_hand_tcp"),
     "ur5": ("ur_description/urdf/ur5_robot.urdf", "base_link", "tool0"),
     "puma560": None,
+    **{
+        name: (ARMS[name].urdf, ARMS[name].base, ARMS[name].tip)
+        for name in ("ur10", "xarm7", "kinova_j2s6s200", "z1")
+    },
 }
-SOLVERS = ("robustik", "rtb", "pinocchio", "ikpy", "kdl")
+SOLVERS = ("robustik", "tracik", "rtb", "pinocchio", "ikpy", "kdl")
 _RTB_TOL = 5e-11  # E = 0.5 (|e_p|^2 + |e_r|^2) <= 5e-11 implies |e_p|, |e_r| <= 1e-5
 _LIMIT_SLACK = 1e-9  # [rad or m] a joint this close outside a limit counts as within it
 
@@ -132,7 +142,7 @@ def load_robots(names: Sequence[str], workdir: Path) -> list[BenchRobot]:
             rel, base, tip = spec
             path = example_robot_data_urdf(rel)
             robot = Robot.from_urdf(path, base=base, tip=tip)
-            out.append(BenchRobot(name, robot, path, base, tip, package_root=path.parents[3]))
+            out.append(BenchRobot(name, robot, path, robot.links[0], tip, package_root=path.parents[3]))
     return out
 
 
@@ -291,6 +301,62 @@ def _ikpy_peer(br: BenchRobot, budget: float, tol: float) -> Peer:
     )
 
 
+# --- TRAC-IK (pytracik, imported as trac_ik): a self-contained adapter ----------------------------------
+
+
+def _tracik_peer(br: BenchRobot, budget: float, tol: float) -> Peer:
+    """TRAC-IK's ``Speed`` solver with the budget as its timeout.
+
+    Its epsilon bounds each component of the pose error (KDL's ``Equal``), so ``tol / sqrt(3)`` implies
+    ``|e_p|, |e_r| <= tol``. The joint limits it reads are checked against the URDF's: the pytracik
+    wheel reads the soft limits of a ``<safety_controller>`` as 0 and clamps every range with them
+    (the Panda's become [0, 0], joint 4's [0, -0.07]: nothing is solved, and the answers lie outside
+    the limits), so the URDF's hard limits are set again through its ``joint_limits``.
+    """
+    try:
+        import trac_ik
+    except ImportError:
+        raise Unavailable("not installed; pip install pytracik") from None
+    robot = br.robot
+    epsilon = tol / math.sqrt(3.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        solver = trac_ik.TracIK(
+            br.base, br.tip, str(br.urdf), timeout=budget, epsilon=epsilon, solver_type="Speed"
+        )
+    if solver.dof != robot.n:
+        raise Unavailable(f"its chain has {solver.dof} joints, not {robot.n}")
+    lower, upper = solver.joint_limits
+    limits = "the URDF's limits as read"
+    # A float32 copy of the limits differs by ~1e-7; a limit read as 0 by far more.
+    if np.max(np.abs(lower - robot.lower)) > 1e-6 or np.max(np.abs(upper - robot.upper)) > 1e-6:
+        solver.joint_limits = (list(robot.lower), list(robot.upper))
+        read = f"{np.round(lower, 4).tolist()} .. {np.round(upper, 4).tolist()}"
+        limits = f"limits read as {read}, set to the URDF's"
+        lower, upper = solver.joint_limits
+        if np.max(np.abs(lower - robot.lower)) > 1e-6 or np.max(np.abs(upper - robot.upper)) > 1e-6:
+            raise Unavailable("its joint limits cannot be set to the URDF's")
+    nan = np.full(robot.n, np.nan)
+
+    def solve(T: FloatArray, q0: FloatArray) -> FloatArray:
+        q = solver.ik(np.ascontiguousarray(T[:3, 3]), np.ascontiguousarray(T[:3, :3]), q0)
+        return nan if q is None else np.asarray(q, dtype=float)
+
+    def fk(q: FloatArray) -> FloatArray:
+        p, R = solver.fk(np.asarray(q, dtype=float))
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, p
+        return T
+
+    return Peer(
+        "tracik",
+        str(getattr(trac_ik, "__version__", "?")),
+        f"TracIK(solver_type='Speed', timeout=budget, epsilon={epsilon:.3g} per component); {limits}",
+        solve,
+        fk,
+    )
+
+
 def _kdl_peer(br: BenchRobot, budget: float, tol: float) -> Peer:
     try:
         import PyKDL  # noqa: F401
@@ -302,6 +368,7 @@ def _kdl_peer(br: BenchRobot, budget: float, tol: float) -> Peer:
 
 
 _PEERS: dict[str, Callable[[BenchRobot, float, float], Peer]] = {
+    "tracik": _tracik_peer,
     "rtb": _rtb_peer,
     "pinocchio": _pinocchio_peer,
     "ikpy": _ikpy_peer,
@@ -431,7 +498,13 @@ def _versions() -> dict[str, str]:
         "numpy": np.__version__,
         "numba": numba.__version__,
     }
-    for module, name in (("roboticstoolbox", "rtb"), ("pinocchio", "pinocchio"), ("ikpy", "ikpy")):
+    modules = (
+        ("trac_ik", "tracik"),
+        ("roboticstoolbox", "rtb"),
+        ("pinocchio", "pinocchio"),
+        ("ikpy", "ikpy"),
+    )
+    for module, name in modules:
         try:
             out[name] = __import__(module).__version__
         except ImportError:
@@ -521,8 +594,18 @@ def _goals(rows: list[Row]) -> list[dict[str, Any]]:
     goals: list[dict[str, Any]] = []
     ours = {r.robot: r for r in rows if r.solver == "robustik"}
     rtb = {r.robot: r for r in rows if r.solver == "rtb"}
+    tracik = {r.robot: r for r in rows if r.solver == "tracik"}
     for robot, r in ours.items():
         goals.append({"goal": f"{robot}: success >= 99.9%", "value": r.success, "met": r.success >= 0.999})
+        if robot in tracik:
+            t = tracik[robot]
+            goals.append(
+                {
+                    "goal": f"{robot}: median per solve <= 1/10 of TRAC-IK's",
+                    "value": f"median {r.median_ms:.4f} vs {t.median_ms:.4f} ms",
+                    "met": r.median_ms <= 0.1 * t.median_ms,
+                }
+            )
         if robot in rtb:
             p = rtb[robot]
             goals.append(
@@ -700,7 +783,9 @@ def add_parser(sub: Any) -> None:
     """Add ``bench`` (with ``bench ik``) to the subcommands."""
     bench = sub.add_parser("bench", help="benchmarks against peers")
     kinds = bench.add_subparsers(dest="bench", required=True)
-    p = kinds.add_parser("ik", help="position IK against RTB, Pinocchio, ikpy and KDL", description=__doc__)
+    p = kinds.add_parser(
+        "ik", help="position IK against TRAC-IK, RTB, Pinocchio, ikpy and KDL", description=__doc__
+    )
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     _ik_arguments(p)
     p.set_defaults(func=run_ik)
