@@ -48,7 +48,7 @@ def test_benchmark_script_runs_with_the_installed_peers(tmp_path: Path) -> None:
             "panda",
             "ur5",
             "puma560",
-        ],  # fmt: skip
+        ],
         capture_output=True,
         text=True,
         timeout=300,
