@@ -670,7 +670,7 @@ def control_cycle(
     Returns:
         The step's flags (>= 0), or minus a code of :mod:`robustik.controller.task` (nothing changed).
     """
-    n = frames.shape[0] - 1
+    n = iscratch.shape[0] // 4  # the chain's variables (fewer than its joints with mimic joints)
     st = state_views(state, n)
     sc = scratch_views(scratch, n)
     pr = params_views(params, n)
