@@ -19,7 +19,7 @@ from robustik.errors import RobustikError
 __all__ = ["COMMANDS", "build_parser", "load_robot", "main"]
 
 # Modules of robustik.commands, in the order `robustik --help` lists them.
-COMMANDS = ("info", "solve", "bench", "serve", "demo", "teleop")
+COMMANDS = ("info", "solve", "bench", "serve", "demo", "teleop", "view")
 
 
 def build_parser() -> argparse.ArgumentParser:
