@@ -50,6 +50,7 @@ def add_parser(sub: Any) -> None:
     )
     demo.add_argument("--seed", type=int, default=0, help="seed of the random master motion (wander)")
     demo.add_argument("--no-gif", action="store_true", help="skip the animations")
+    demo.add_argument("--no-replay", action="store_true", help="skip the 3D replays in the report")
     demo.set_defaults(func=run)
 
 
@@ -175,6 +176,10 @@ def run(args: argparse.Namespace) -> int:
                 progress.update(task, description=f"{name}: plotting {quantity}")
                 fig.images.append(plot(runs, out / f"{name}_{quantity}.png"))
                 progress.advance(task)
+            if not args.no_replay:
+                from robustik.viz.replay import replay_block
+
+                fig.replay = replay_block(robot, [r for r in runs if r.scheme in (ours, "Undamped")])
             if name in animated:
                 progress.update(task, description=f"{name}: animating")
                 pair = [r for r in runs if r.scheme in (ours, "Undamped")]

@@ -20,6 +20,7 @@ client that does not own the arm raise :class:`ControlRefused` and change nothin
 from __future__ import annotations
 
 import math
+import os
 import sys
 import threading
 import time
@@ -414,6 +415,23 @@ class History:
         return {name: getattr(self, name)[idx] for name in names}
 
 
+def _realtime_priority() -> bool:
+    """Give the calling thread a real-time (FIFO) priority where the system allows it.
+
+    Linux applies ``sched_setscheduler(0, ...)`` to the calling thread only: the browser, the page
+    updates and everything else keep their ordinary priority, and a busy machine delays the control
+    thread only while another thread holds the interpreter. Returns whether it worked (it needs
+    root or CAP_SYS_NICE; without it the thread runs at the ordinary priority).
+    """
+    if not hasattr(os, "sched_setscheduler"):  # pragma: no cover - not Linux
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+    except OSError:
+        return False
+    return True
+
+
 def _set_switch_interval(seconds: float) -> float:
     old = sys.getswitchinterval()
     sys.setswitchinterval(seconds)
@@ -469,6 +487,7 @@ class TeleopLoop:
         self._stop = threading.Event()
         self._old_switch: float | None = None
         self._t0 = time.perf_counter_ns()
+        self.realtime = False  # whether the control thread got a real-time priority
 
     def _new_history(self) -> None:
         b = self.backend
@@ -506,11 +525,12 @@ class TeleopLoop:
         return self._thread is not None and self._thread.is_alive()
 
     def _run(self) -> None:
+        self.realtime = _realtime_priority()
         clock = time.perf_counter_ns
         sleep = time.sleep
         period = round(1e9 / self.backend.rate_hz)
         next_at = clock()
-        last = next_at
+        last = 0  # no period before the first cycle
         while not self._stop.is_set():
             next_at += period
             wait = next_at - clock()
@@ -521,7 +541,7 @@ class TeleopLoop:
             start = clock()
             if start - next_at > period:  # late by a whole period: do not catch up in a burst
                 next_at = start
-            self._once(start, start - last)
+            self._once(start, start - last if last else 0)
             last = start
             if self._on_cycle is not None:
                 self._on_cycle(self)
@@ -626,8 +646,10 @@ class TeleopLoop:
         with self._lock:
             k = min(h.count - 1, h.capacity) if cycles is None else min(cycles, h.count - 1, h.capacity)
             idx = np.arange(h.count - k, h.count) % h.capacity
-            period = h.period_ns[idx] * 1e-6
-            work = h.work_ns[idx] * 1e-6
+            keep = h.period_ns[idx] > 0
+            period = h.period_ns[idx][keep] * 1e-6
+            work = h.work_ns[idx][keep] * 1e-6
+            k = int(keep.sum())
         nominal = 1e3 / self.backend.rate_hz
         if k <= 0:
             return Timing(nominal, math.nan, math.nan, math.nan, math.nan, 0)
