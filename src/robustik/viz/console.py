@@ -42,9 +42,12 @@ from robustik.viz.teleop import (
 
 __all__ = ["Console"]
 
+_FOV = math.radians(50.0)  # the camera's vertical field of view
 _PLOT_WINDOW_S = 5.0  # seconds shown in the plots
-_PLOT_POINTS = 250  # points per series sent to the browser
-_UPDATE_HZ = 20.0  # the scene and the plots [Hz]
+_PLOT_POINTS = 200  # points per series sent to the browser
+_UPDATE_HZ = 20.0  # the scene and the figures [Hz]
+_PLOT_EVERY = 5  # plots every 5th update (4 Hz): each data update redraws a uPlot chart, which at 20 Hz
+# takes a software-rendering browser from 55 to 3 frames per second (measured with 5 charts)
 _PALETTE = (
     (31, 119, 180),
     (255, 127, 14),
@@ -126,22 +129,25 @@ class Console:
         return f"http://{self.server.get_host()}:{self.server.get_port()}"
 
     def _view(self) -> tuple[FloatArray, FloatArray]:
-        """Camera position and look-at point that frame the arm (at its current q) and its reach."""
+        """Camera position and look-at point that frame the arm, its tool's gizmo and the base.
+
+        The arm (at its current q) fills about two thirds of the view's height, seen from the front
+        left and a little above, and sits left of the middle: the control panel covers the right.
+        """
         frames = self.visual.frames(self.loop.q)
-        pts = np.concatenate([frames[:, :3, 3], [self.robot.fk(self.loop.q)[:3, 3], np.zeros(3)]])
+        T = self.robot.fk(self.loop.q)
+        gizmo = 0.25 * self.robot.reach
+        pts = np.concatenate([frames[:, :3, 3], [T[:3, 3] + gizmo, T[:3, 3] - gizmo, np.zeros(3)]])
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         centre = 0.5 * (lo + hi)
-        radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.45 * self.robot.reach)
-        distance = 1.15 * radius / math.tan(math.radians(50.0) / 2.0)
-        azimuth, elevation = math.radians(-55.0), math.radians(25.0)
-        direction = np.array(
-            [
-                math.cos(elevation) * math.cos(azimuth),
-                math.cos(elevation) * math.sin(azimuth),
-                math.sin(elevation),
-            ]
-        )
-        return centre + distance * direction, centre
+        radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.3 * self.robot.reach)
+        distance = 1.5 * radius / math.tan(_FOV / 2.0)
+        azimuth, elevation = math.radians(-60.0), math.radians(20.0)
+        c, s = math.cos(elevation), math.sin(elevation)
+        direction = np.array([c * math.cos(azimuth), c * math.sin(azimuth), s])
+        right = np.array([-math.sin(azimuth), math.cos(azimuth), 0.0])  # the view's right, horizontal
+        look_at = centre + 0.7 * radius * right
+        return look_at + distance * direction, look_at
 
     def _build_scene(self) -> None:
         scene = self.server.scene
@@ -151,7 +157,7 @@ class Console:
         position, look_at = self._view()
         self.server.initial_camera.position = tuple(position)
         self.server.initial_camera.look_at = tuple(look_at)
-        self.server.initial_camera.fov = math.radians(50.0)
+        self.server.initial_camera.fov = _FOV
         reach = self.robot.reach
         scene.add_grid("/floor", width=3 * reach, height=3 * reach, cell_size=0.1, position=(0.0, 0.0, 0.0))
         self._frames: list[Any] = []
@@ -230,6 +236,7 @@ class Console:
         self._estop.on_click(lambda e: self._do(e, lambda c: loop.estop()))
         self._release.on_click(lambda e: self._do(e, loop.release_estop))
         self._hold.on_click(lambda e: self._do(e, loop.hold))
+        self._deadman_shown = False
         self._deadman.on_update(self._deadman_changed)
         with gui.add_folder("Controller"):
             if isinstance(backend, LocalBackend):
@@ -398,13 +405,14 @@ class Console:
                 event.client.add_notification("Refused", str(exc), color="red", auto_close_seconds=5.0)
 
     def _deadman_changed(self, event: Any) -> None:
-        value = bool(self._deadman.value)
+        value = bool(event.target.value)
         if value == self.loop.deadman:
             return
         try:
             self.loop.set_deadman(event.client_id, value)
+            self._deadman_shown = value
         except RobustikError as exc:
-            self._deadman.value = self.loop.deadman
+            self._deadman.value = self._deadman_shown = self.loop.deadman
             if event.client is not None:
                 event.client.add_notification("Refused", str(exc), color="red", auto_close_seconds=5.0)
 
@@ -462,7 +470,7 @@ class Console:
         tick = 0
         while not self._stop.wait(period):
             try:
-                self.update(plots=tick % 2 == 0)
+                self.update(plots=tick % _PLOT_EVERY == 0)
             except Exception as exc:  # pragma: no cover - a page that fails to update says why
                 self._status.content = f"update failed: {exc}"
             tick += 1
@@ -505,8 +513,8 @@ class Console:
             f"**mode: {mode.upper()}** · control: {owner} · deadman {'on' if loop.deadman else 'off'} · "
             f"damping {h['damping'][-1] if len(h['t']) else 0.0:.4g} · {format_flags(flags)}"
         )
-        if bool(self._deadman.value) != loop.deadman:
-            self._deadman.value = loop.deadman
+        if loop.deadman != self._deadman_shown:  # the loop switched it off (hold, e-stop, hand-over)
+            self._deadman.value = self._deadman_shown = loop.deadman
         self._progress.content = (
             f"playing **{name}**: step {k} of {total}" if total else "no scenario playing"
         )
