@@ -24,7 +24,8 @@ def test_demo_quick_writes_the_report(tmp_path, capsys, monkeypatch):
     assert "Sensitivity" in html  # the paper's scheme with other parameters
     assert base64.b64decode(pngs[0])[:8] == b"\x89PNG\r\n\x1a\n"
     assert base64.b64decode(gifs[0])[:6] in (b"GIF87a", b"GIF89a")
-    assert 'src="http' not in html and "<script" not in html  # self-contained, nothing to fetch
+    assert 'src="http' not in html and "<script src" not in html  # self-contained, nothing to fetch
+    assert html.count("class='robustik-replay'") == 6  # a 3D replay per scenario (played in test_viz_browser)
     assert html.count("<span class='verdict ") == 8  # every claim with its verdict
     assert "<span class='verdict holds'>holds</span> exact" in html
     for scenario in ("track", "wrist", "elbow", "unreachable", "limit", "wander"):

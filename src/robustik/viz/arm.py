@@ -58,6 +58,7 @@ class Part:
         size: (radius, length) of a cylinder [m], (radius, 0) of a sphere; unused for a mesh.
         color: RGB, 0-255 (a mesh's own colours are kept when it has them).
         mesh: The trimesh mesh of a ``"mesh"`` part.
+        joint: For a joint's housing (simple shapes), the joint's index: the console colours it.
     """
 
     frame: int
@@ -66,6 +67,7 @@ class Part:
     size: tuple[float, float] = (0.0, 0.0)
     color: tuple[int, int, int] = _GREY
     mesh: Any = None
+    joint: int | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,7 +157,7 @@ def simple_parts(robot: Robot) -> tuple[Part, ...]:
     parts.append(Part(0, np.eye(4), "cylinder", (2.5 * r, 0.6 * r), (50, 55, 65)))
     for i, joint in enumerate(robot.joints):
         housing = _along(-0.8 * r * joint.axis, 0.8 * r * joint.axis)
-        parts.append(Part(i + 1, housing, "cylinder", (1.6 * r, 3.2 * r), _ORANGE))
+        parts.append(Part(i + 1, housing, "cylinder", (1.6 * r, 3.2 * r), _ORANGE, joint=i))
     return tuple(parts)
 
 

@@ -170,6 +170,7 @@ class Console:
             )
         import trimesh
 
+        handles: list[Any] = []
         for k, part in enumerate(self.visual.parts):
             name = f"/arm/f{part.frame}/p{k}"
             wxyz, pos = wxyz_from_matrix(part.pose), part.pose[:3, 3]
@@ -178,35 +179,47 @@ class Console:
                 if not isinstance(getattr(mesh, "visual", None), trimesh.visual.TextureVisuals):
                     mesh = mesh.copy()
                     mesh.visual = trimesh.visual.ColorVisuals(mesh, face_colors=(*part.color, 255))
-                scene.add_mesh_trimesh(name, mesh, wxyz=wxyz, position=pos, cast_shadow=False)
+                handles.append(scene.add_mesh_trimesh(name, mesh, wxyz=wxyz, position=pos, cast_shadow=False))
             elif part.kind == "cylinder":
                 r, length = part.size
-                scene.add_cylinder(
-                    name,
-                    radius=r,
-                    height=length,
-                    color=part.color,
-                    wxyz=wxyz,
-                    position=pos,
-                    cast_shadow=False,
+                handles.append(
+                    scene.add_cylinder(
+                        name,
+                        radius=r,
+                        height=length,
+                        color=part.color,
+                        wxyz=wxyz,
+                        position=pos,
+                        cast_shadow=False,
+                    )
                 )
             else:
-                scene.add_icosphere(
-                    name, radius=part.size[0], color=part.color, wxyz=wxyz, position=pos, cast_shadow=False
+                handles.append(
+                    scene.add_icosphere(
+                        name,
+                        radius=part.size[0],
+                        color=part.color,
+                        wxyz=wxyz,
+                        position=pos,
+                        cast_shadow=False,
+                    )
                 )
-        # Joint markers, coloured by weight and limit nearness.
-        radius = 0.03 * reach
-        self._markers = []
+        # What shows each joint's weight and limit nearness: its housing, or a marker on the meshes.
+        self._markers: list[Any] = [None] * self.robot.n
+        for k, part in enumerate(self.visual.parts):
+            if part.joint is not None:
+                self._markers[part.joint] = handles[k]
+        self._marker_at_joint = [m is None for m in self._markers]
         for i in range(self.robot.n):
-            self._markers.append(
-                scene.add_icosphere(
+            if self._markers[i] is None:
+                self._markers[i] = scene.add_icosphere(
                     f"/joints/j{i}",
-                    radius=radius,
+                    radius=0.03 * reach,
                     color=_joint_colour(1.0, 0.0),
                     opacity=0.85,
                     subdivisions=2,
+                    cast_shadow=False,
                 )
-            )
         T = self.loop.command_pose
         self._command = scene.add_frame(
             "/command",
@@ -493,7 +506,8 @@ class Console:
             origins, _ = self.robot.joint_axes(q)
             near = limit_nearness(self.robot, q)
             for i, marker in enumerate(self._markers):
-                marker.position = origins[i]
+                if self._marker_at_joint[i]:
+                    marker.position = origins[i]
                 colour = _joint_colour(float(weights[i]), float(near[i]))
                 if colour != self._colours[i]:
                     marker.color = colour

@@ -1,0 +1,181 @@
+"""The console's control loop without a browser: owner, deadman, hold, e-stop, scripts, settings, a server."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from robustik import Controller, InvalidInput, InvalidParameter, robots
+from robustik.viz.teleop import ControlRefused, LocalBackend, ServerBackend, TeleopLoop, limit_nearness
+
+
+def wait_until(predicate, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+@pytest.fixture
+def loop():
+    robot = robots.get("puma560")
+    from robustik.sim.workspace import Workspace
+
+    lp = TeleopLoop(LocalBackend(robot), Workspace(robot).nominal_q)
+    lp.start()
+    yield lp
+    lp.stop()
+
+
+def shifted(T, dx):
+    T = T.copy()
+    T[0, 3] += dx
+    return T
+
+
+def test_the_arm_follows_the_device_only_while_it_is_held_or_the_deadman_is_on(loop):
+    assert loop.take_control(1) and not loop.take_control(2)
+    T0 = loop.command_pose
+    target = shifted(T0, 0.05)
+    loop.set_device(1, target)
+    time.sleep(0.2)
+    np.testing.assert_allclose(loop.robot.fk(loop.q)[:3, 3], T0[:3, 3], atol=1e-9)  # not held: it holds
+    loop.grab(1, True)
+    assert loop.mode == "follow"
+    assert wait_until(lambda: np.linalg.norm(loop.robot.fk(loop.q)[:3, 3] - target[:3, 3]) < 1e-6)
+    loop.set_device(1, shifted(target, 0.05))
+    time.sleep(0.01)
+    loop.grab(1, False)  # released mid-motion: the arm stops where it is
+    assert loop.mode == "hold"
+    q = loop.q
+    time.sleep(0.2)
+    assert np.max(np.abs(loop.q - q)) < 1e-3  # only the braking of the last cycles
+    loop.set_deadman(1, True)
+    loop.set_device(1, target)
+    assert wait_until(lambda: np.linalg.norm(loop.robot.fk(loop.q)[:3, 3] - target[:3, 3]) < 1e-6)
+    assert loop.mode == "follow"
+
+
+def test_only_the_owner_commands_and_anyone_stops(loop):
+    assert loop.take_control(1)
+    with pytest.raises(ControlRefused, match="client 2 does not have control"):
+        loop.set_device(2, np.eye(4))
+    with pytest.raises(ControlRefused):
+        loop.grab(2, True)
+    with pytest.raises(ControlRefused):
+        loop.hand_over(2)
+    loop.estop()  # any client may
+    q = loop.q
+    time.sleep(0.1)
+    np.testing.assert_array_equal(loop.q, q)
+    with pytest.raises(ControlRefused):
+        loop.release_estop(2)
+    with pytest.raises(ControlRefused, match="e-stop"):
+        loop.play(1, "x", np.repeat(loop.command_pose[None], 3, axis=0))
+    loop.release_estop(1)
+    assert loop.mode == "hold"
+    loop.hand_over(1)
+    assert loop.owner is None and loop.take_control(2)
+    loop.disconnect(2)
+    assert loop.owner is None
+
+
+def test_a_script_plays_then_the_arm_holds_at_its_end(loop):
+    loop.take_control(1)
+    T0 = loop.command_pose
+    script = np.stack([shifted(T0, 0.0005 * k) for k in range(60)])
+    loop.play(1, "line", script)
+    assert loop.mode == "play" and loop.script[0] == "line"
+    assert wait_until(lambda: loop.mode == "hold", timeout=3)
+    np.testing.assert_allclose(loop.robot.fk(loop.q)[:3, 3], script[-1, :3, 3], atol=1e-6)
+    with pytest.raises(InvalidInput):
+        loop.play(1, "bad", np.zeros((3, 3)))
+
+
+def test_settings_rebuild_the_controller_between_cycles(loop):
+    loop.take_control(1)
+    loop.configure(1, scheme="Undamped", speed_scale=0.5)
+    b = loop.backend
+    assert type(b.controller.scheme).__name__ == "Undamped"
+    np.testing.assert_allclose(b.max_speed, 0.5 * Controller(loop.robot).max_speed)
+    loop.configure(1, rate_hz=200.0)
+    assert b.rate_hz == 200.0
+    assert wait_until(lambda: loop.timing().cycles > 50)
+    assert loop.timing().nominal_ms == pytest.approx(5.0)
+    with pytest.raises(InvalidParameter):
+        loop.configure(1, scheme="Nonsense")
+    with pytest.raises(InvalidParameter):
+        loop.configure(1, speed_scale=2.0)
+    with pytest.raises(ControlRefused):
+        loop.configure(2, rate_hz=100.0)
+
+
+def test_reset_puts_the_arm_at_a_posture(loop):
+    loop.take_control(1)
+    q0 = loop.robot.mid_q()
+    loop.reset(1, q0)
+    np.testing.assert_allclose(loop.q, q0, atol=1e-9)
+    with pytest.raises(InvalidInput):
+        loop.reset(1, np.full(6, 10.0))
+
+
+def test_the_period_is_measured_and_reported(loop):
+    assert wait_until(lambda: loop.timing().cycles >= 100)
+    t = loop.timing()
+    assert t.nominal_ms == pytest.approx(1000.0 / 300.0)
+    assert t.p50_ms > 0 and t.p99_ms >= t.p50_ms and t.max_ms >= t.p99_ms
+    assert "p99" in t.text() and "nominal" in t.text()
+    h = loop.history.last(50)
+    assert h["q"].shape == (50, 6) and np.all(np.isfinite(h["damping"]))
+
+
+def test_limit_nearness_is_one_at_a_limit_and_zero_far_from_it():
+    robot = robots.get("puma560")
+    q = robot.mid_q()
+    q[1] = robot.upper[1]
+    near = limit_nearness(robot, q)
+    assert near[1] == 1.0 and near[0] == 0.0
+
+
+def test_the_console_drives_a_running_server_and_shows_its_replies():
+    from robustik.server import TeleopServer
+
+    robot = robots.get("puma560")
+    from robustik.sim.workspace import Workspace
+
+    q0 = Workspace(robot).nominal_q
+    server = TeleopServer(Controller(robot), port=0, q0=q0, session_timeout=2.0)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"duration": 20.0}, daemon=True)
+    thread.start()
+    host, port = server.address
+    backend = ServerBackend(robot, host, port)
+    lp = TeleopLoop(backend)
+    assert lp.backend.rate_hz == 300.0
+    lp.start()
+    try:
+        lp.take_control(1)
+        target = shifted(lp.command_pose, 0.03)
+        lp.set_device(1, target)
+        lp.grab(1, True)
+        assert wait_until(lambda: np.linalg.norm(robot.fk(lp.q)[:3, 3] - target[:3, 3]) < 1e-6)
+        np.testing.assert_allclose(server.controller.q, lp.q)  # the server's arm is where the console says
+        h = lp.history.last(100)
+        assert np.all(np.isfinite(h["distances"])) and np.all(np.isnan(h["joint_weights"]))
+        with pytest.raises(ControlRefused):
+            lp.configure(1, rate_hz=100.0)
+        lp.estop()
+        time.sleep(0.1)
+        q = lp.q
+        time.sleep(0.1)
+        np.testing.assert_array_equal(server.controller.q, q)  # nothing sent: the server holds
+        lp.release_estop(1)
+        assert lp.mode == "hold"
+    finally:
+        lp.stop()
+        server.stop()
+        thread.join(timeout=5)
