@@ -179,3 +179,21 @@ def test_the_console_drives_a_running_server_and_shows_its_replies():
         lp.stop()
         server.stop()
         thread.join(timeout=5)
+
+
+def test_robustik_view_serves_prints_its_url_and_the_period(capsys):
+    from robustik import cli
+
+    assert cli.main(["view", "puma560", "--port", "0", "--duration", "1.0"]) == 0
+    out = capsys.readouterr().out
+    assert "robustik view: puma560 (simple shapes) at http://127.0.0.1:" in out
+    assert "control thread: period p50" in out and "p99" in out
+
+
+def test_robustik_view_refuses_bad_arguments(capsys):
+    from robustik import cli
+
+    assert cli.main(["view", "puma560", "--connect", "nonsense", "--port", "0"]) == 2
+    assert "--connect takes HOST:PORT" in capsys.readouterr().err
+    assert cli.main(["view", "puma560", "--duration", "-1"]) == 2
+    assert cli.main(["view", "puma560", "--scheme", "Nonsense", "--port", "0"]) == 2

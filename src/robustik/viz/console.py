@@ -115,6 +115,7 @@ class Console:
         self._thread: threading.Thread | None = None
         self._colours: list[tuple[int, int, int] | None] = [None] * self.robot.n
         self._frame_cache: FloatArray | None = None
+        self._command_cache: FloatArray | None = None
         self.updates = 0  # scene updates sent (the page's figures read it)
         self._build_scene()
         self._build_gui()
@@ -498,7 +499,8 @@ class Console:
         flags = int(h["flags"][-1]) if len(h["t"]) else 0
         frames = self.visual.frames(q)
         with self.server.atomic():
-            if self._frame_cache is None or np.max(np.abs(frames - self._frame_cache)) > 1e-5:
+            moved = self._frame_cache is None or np.max(np.abs(frames - self._frame_cache)) > 1e-5
+            if moved:
                 for handle, F in zip(self._frames, frames, strict=True):
                     handle.wxyz = wxyz_from_matrix(F)
                     handle.position = F[:3, 3]
@@ -506,15 +508,17 @@ class Console:
             origins, _ = self.robot.joint_axes(q)
             near = limit_nearness(self.robot, q)
             for i, marker in enumerate(self._markers):
-                if self._marker_at_joint[i]:
+                if self._marker_at_joint[i] and moved:
                     marker.position = origins[i]
                 colour = _joint_colour(float(weights[i]), float(near[i]))
                 if colour != self._colours[i]:
                     marker.color = colour
                     self._colours[i] = colour
             T = loop.command_pose
-            self._command.wxyz = wxyz_from_matrix(T)
-            self._command.position = T[:3, 3]
+            if self._command_cache is None or np.max(np.abs(T - self._command_cache)) > 1e-7:
+                self._command.wxyz = wxyz_from_matrix(T)
+                self._command.position = T[:3, 3]
+                self._command_cache = T
             for cid, gizmo in list(self._gizmos.items()):
                 if self._dragging != cid and loop.mode != "follow":
                     if np.max(np.abs(pose_from_wxyz(gizmo.wxyz, gizmo.position) - T)) > 1e-6:
@@ -523,15 +527,17 @@ class Console:
         mode = loop.mode
         owner = "nobody" if loop.owner is None else f"client {loop.owner}"
         name, k, total = loop.script
-        self._status.content = (
+        status = (
             f"**mode: {mode.upper()}** · control: {owner} · deadman {'on' if loop.deadman else 'off'} · "
             f"damping {h['damping'][-1] if len(h['t']) else 0.0:.4g} · {format_flags(flags)}"
         )
+        if status != self._status.content:  # each change is a message to every tab
+            self._status.content = status
         if loop.deadman != self._deadman_shown:  # the loop switched it off (hold, e-stop, hand-over)
             self._deadman.value = self._deadman_shown = loop.deadman
-        self._progress.content = (
-            f"playing **{name}**: step {k} of {total}" if total else "no scenario playing"
-        )
+        progress = f"playing **{name}**: step {k} of {total}" if total else "no scenario playing"
+        if progress != self._progress.content:
+            self._progress.content = progress
         self.updates += 1
         if plots:
             self._update_plots(q, speed)

@@ -77,6 +77,9 @@ class Cycle:
             normalised by its region's edge).
         flags: Bits :data:`SPEED_LIMITED`, :data:`LIMIT_CLAMPED`, :data:`TASK_BOUNDED`,
             :data:`SINGULAR`, :data:`REJECTED`.
+        pos_error: The position error [m]: before the step for a controller (its record's), after
+            the reply for a server.
+        rot_error: The rotation error [rad], likewise.
     """
 
     q: FloatArray
@@ -85,6 +88,8 @@ class Cycle:
     joint_weights: FloatArray
     distances: FloatArray
     flags: int = 0
+    pos_error: float = 0.0
+    rot_error: float = 0.0
 
 
 class Backend(Protocol):
@@ -237,6 +242,8 @@ class LocalBackend:
         out.joint_weights[:] = rec.joint_weights
         if out.distances.shape == rec.distances.shape:
             out.distances[:] = rec.distances
+        out.pos_error = rec.pos_error
+        out.rot_error = rec.rot_error
         out.flags = (
             (SPEED_LIMITED if rec.speed_limited else 0)
             | (LIMIT_CLAMPED if rec.limit_clamped else 0)
@@ -328,6 +335,9 @@ class ServerBackend:
         out.damping = reply.damping
         out.joint_weights[:] = math.nan
         out.distances[:] = reply.distance
+        e = pose_error(T, self.robot.fk(reply.q))
+        out.pos_error = math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
+        out.rot_error = math.sqrt(e[3] ** 2 + e[4] ** 2 + e[5] ** 2)
         f = reply.flags
         out.flags = (
             (SPEED_LIMITED if f & Status.SPEED_LIMITED else 0)
@@ -584,13 +594,8 @@ class TeleopLoop:
             h.joint_weights[row] = c.joint_weights
             if h.distances.shape[1] == c.distances.shape[0]:
                 h.distances[row] = c.distances
-            if T is not None:
-                e = pose_error(T, self.robot.fk(self._q))
-                h.pos_error[row] = math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
-                h.rot_error[row] = math.sqrt(e[3] ** 2 + e[4] ** 2 + e[5] ** 2)
-            else:
-                h.pos_error[row] = h.pos_error[(row - 1) % h.capacity]
-                h.rot_error[row] = h.rot_error[(row - 1) % h.capacity]
+            h.pos_error[row] = c.pos_error
+            h.rot_error[row] = c.rot_error
             h.speed_use[row] = np.abs(c.dq) * (b.rate_hz / b.max_speed)
             h.flags[row] = c.flags
             h.period_ns[row] = period_ns
