@@ -54,6 +54,10 @@ def open_tab(browser, console):
         timeout=30_000
     )
     time.sleep(1.0)  # the camera and the scene arrive
+    # The viewer's notice that WebGL runs in software covers part of the view: close it.
+    notice = page.locator(".mantine-Notification-root", has_text="Software WebGL").locator("button")
+    if notice.count():
+        notice.first.click()
     return page, cid
 
 
