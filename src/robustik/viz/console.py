@@ -454,7 +454,7 @@ class Console:
         name = str(self._scenario.value)
 
         def start(client: int | None) -> None:
-            self.loop._require_owner(client, "play")
+            self.loop.require_owner(client, "play")
             script = scenario_script(self.robot, name, self.loop.q, self.loop.backend.rate_hz)
             self.loop.play(client, name, script)
 

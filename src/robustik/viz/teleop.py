@@ -96,10 +96,19 @@ class Backend(Protocol):
     """What the loop drives: a controller in this process, or one behind the UDP protocol."""
 
     robot: Robot
-    rate_hz: float
-    max_speed: FloatArray
-    region_names: tuple[str, ...]
     configurable: bool
+
+    @property
+    def rate_hz(self) -> float:
+        """The control rate [Hz]."""
+
+    @property
+    def max_speed(self) -> FloatArray:
+        """(n,) the joint speed limits [rad/s or m/s] (for the speed use)."""
+
+    @property
+    def region_names(self) -> tuple[str, ...]:
+        """Names of the singularity distances a cycle reports."""
 
     def start(self, q0: FloatArray | None) -> FloatArray:
         """Start at ``q0`` (None: where the arm is); returns the joint command."""
@@ -166,17 +175,17 @@ class LocalBackend:
         return ctrl, type(ctrl.scheme).__name__, float(scale), int(refine)
 
     @property
-    def rate_hz(self) -> float:  # type: ignore[override]
+    def rate_hz(self) -> float:
         """The controller's rate [Hz]."""
         return float(self._ctrl.rate_hz)
 
     @property
-    def max_speed(self) -> FloatArray:  # type: ignore[override]
+    def max_speed(self) -> FloatArray:
         """(n,) the controller's joint speed limits."""
         return np.asarray(self._ctrl.max_speed)
 
     @property
-    def region_names(self) -> tuple[str, ...]:  # type: ignore[override]
+    def region_names(self) -> tuple[str, ...]:
         """The scheme's singularity regions (columns of ``distances``)."""
         return tuple(self._ctrl.scheme.region_names)
 
@@ -233,11 +242,10 @@ class LocalBackend:
     def step(self, T: FloatArray, out: Cycle) -> None:
         """One controller step."""
         ctrl = self._ctrl
-        q_before = ctrl._q.copy()
         ctrl.step(T)
         rec = ctrl.last
         out.q[:] = rec.q
-        out.dq[:] = rec.q - q_before
+        out.dq[:] = rec.dq
         out.damping = rec.damping
         out.joint_weights[:] = rec.joint_weights
         if out.distances.shape == rec.distances.shape:
@@ -276,20 +284,19 @@ class ServerBackend:
     def __init__(
         self, robot: Robot, host: str = "127.0.0.1", port: int = 9870, timeout: float = 0.05
     ) -> None:
-        from robustik.client import TeleopClient
+        from robustik import client, protocol
+        from robustik.controller import Controller
 
+        self._errors = (client.TeleopTimeout, client.SessionLost, client.CommandRejected)
+        self._status = protocol.Status
         self.robot = robot
-        self._client = TeleopClient(host, port, timeout=timeout)
+        self._client = client.TeleopClient(host, port, timeout=timeout)
         self.address = f"{host}:{port}"
         welcome = self._hello()
         self.rate_hz = float(welcome.rate_hz)
         self.region_names = ("nearest region (of its edge)",)
-        from robustik.controller import DEFAULT_MAX_SPEED
-
-        fallback = np.where(
-            np.array(robot.joint_types) == "prismatic", DEFAULT_MAX_SPEED[1], DEFAULT_MAX_SPEED[0]
-        )
-        self.max_speed = np.where(np.isfinite(robot.max_speed), robot.max_speed, fallback)
+        # For the speed use: the robot's limits, with the controller's fallback where it gives none.
+        self.max_speed = np.asarray(Controller(robot).max_speed)
         self.lost = 0
         self.rejected = 0
         self._q = welcome.q.copy()
@@ -311,9 +318,8 @@ class ServerBackend:
 
     def step(self, T: FloatArray, out: Cycle) -> None:
         """Send one command and read the reply."""
-        from robustik.client import CommandRejected, SessionLost, TeleopTimeout
-        from robustik.protocol import Status
-
+        TeleopTimeout, SessionLost, CommandRejected = self._errors
+        Status = self._status
         try:
             reply = self._client.send(T)
         except TeleopTimeout:
@@ -564,8 +570,8 @@ class TeleopLoop:
         b = self.backend
         h = self.history
         with self._lock:
-            if isinstance(b, LocalBackend) and b.swap():
-                pass
+            if isinstance(b, LocalBackend):
+                b.swap()  # a controller prepared by configure(), if any
             mode = self._mode
             if mode == "estop":
                 T = None
@@ -669,7 +675,8 @@ class TeleopLoop:
 
     # --- what the operator does ---------------------------------------------------------------
 
-    def _require_owner(self, client: int | None, what: str) -> None:
+    def require_owner(self, client: int | None, what: str) -> None:
+        """Raise :class:`ControlRefused` unless ``client`` has control (``what``: for the message)."""
         if self.owner is None or client != self.owner:
             who = "nobody" if self.owner is None else f"client {self.owner}"
             raise ControlRefused(f"{what}: client {client} does not have control ({who} has it)")
@@ -689,7 +696,7 @@ class TeleopLoop:
     def hand_over(self, client: int) -> None:
         """The owner gives control up (the arm holds; the next client to ask gets it)."""
         with self._lock:
-            self._require_owner(client, "hand over")
+            self.require_owner(client, "hand over")
             self._stop_following()
             self.owner = None
             self.deadman = False
@@ -711,13 +718,13 @@ class TeleopLoop:
         """
         pose = validate_pose(T, "device pose")
         with self._lock:
-            self._require_owner(client, "move the device")
+            self.require_owner(client, "move the device")
             self._device = pose
 
     def grab(self, client: int | None, held: bool) -> None:
         """The owner grabs (True) or releases (False) the device; released, the arm holds."""
         with self._lock:
-            self._require_owner(client, "grab the device")
+            self.require_owner(client, "grab the device")
             if held:
                 self._dragging = True
             else:
@@ -728,7 +735,7 @@ class TeleopLoop:
     def set_deadman(self, client: int | None, on: bool) -> None:
         """The owner's deadman toggle: follow the device without holding it."""
         with self._lock:
-            self._require_owner(client, "switch the deadman")
+            self.require_owner(client, "switch the deadman")
             self.deadman = bool(on)
             if not on and not self._dragging:
                 self._stop_following()
@@ -743,7 +750,7 @@ class TeleopLoop:
     def hold(self, client: int | None) -> None:
         """The owner stops whatever commands the arm (device or script): it holds where it is."""
         with self._lock:
-            self._require_owner(client, "hold")
+            self.require_owner(client, "hold")
             self._require_live("hold")
             self._script = None
             self._mode = "hold"
@@ -762,7 +769,7 @@ class TeleopLoop:
     def release_estop(self, client: int | None) -> None:
         """The owner releases the e-stop; the arm holds where it stopped."""
         with self._lock:
-            self._require_owner(client, "release the e-stop")
+            self.require_owner(client, "release the e-stop")
             if self._mode != "estop":
                 return
             if isinstance(self.backend, ServerBackend):
@@ -778,7 +785,7 @@ class TeleopLoop:
             InvalidInput: ``q0`` outside the limits or malformed.
         """
         with self._lock:
-            self._require_owner(client, "reset")
+            self.require_owner(client, "reset")
             self._require_live("reset")
             if not isinstance(self.backend, LocalBackend):
                 raise ControlRefused("reset: the server's arm cannot be moved to a posture from here")
@@ -803,7 +810,7 @@ class TeleopLoop:
         if not np.all(np.isfinite(script)):
             raise InvalidInput("the script contains NaN or inf")
         with self._lock:
-            self._require_owner(client, "play")
+            self.require_owner(client, "play")
             self._require_live("play")
             self._script = script
             self._script_name = name
@@ -823,7 +830,7 @@ class TeleopLoop:
             InvalidParameter: a setting out of its domain.
         """
         with self._lock:
-            self._require_owner(client, "configure")
+            self.require_owner(client, "configure")
         backend = self.backend
         if not isinstance(backend, LocalBackend):
             raise ControlRefused("configure: the server's controller settings are its own")
@@ -833,13 +840,6 @@ class TeleopLoop:
             backend.swap()
             if rate_changed:
                 self._new_history()
-
-
-def approach(robot: Robot, q_from: FloatArray, q_to: FloatArray, rate_hz: float) -> FloatArray:
-    """(K, 4, 4) poses that bring the arm from ``q_from`` to ``q_to`` before a script is played."""
-    from robustik.commands.teleop import approach_path
-
-    return approach_path(robot, q_from, q_to, rate_hz)
 
 
 def postures(robot: Robot) -> dict[str, FloatArray]:
@@ -863,11 +863,12 @@ def postures(robot: Robot) -> dict[str, FloatArray]:
 
 def scenario_script(robot: Robot, name: str, q_now: FloatArray, rate_hz: float) -> FloatArray:
     """The demo's scenario ``name`` at ``rate_hz``, after an approach from ``q_now`` to its start."""
+    from robustik.commands.teleop import approach_path
     from robustik.sim.scenarios import build_scenario
 
     sc = build_scenario(robot, name, rate_hz=rate_hz)
     lead = (
-        approach(robot, q_now, sc.q0, rate_hz)
+        approach_path(robot, q_now, sc.q0, rate_hz)
         if np.max(np.abs(q_now - sc.q0)) > 1e-9
         else np.empty((0, 4, 4))
     )
