@@ -319,10 +319,12 @@ def arm_visual(robot: Robot, urdf: str | Path | None = None, *, meshes: bool = T
             return simple
         path, base, tip = found
         drawn = Robot.from_urdf(path, base=base, tip=tip)
-        if drawn.joint_names != robot.joint_names and drawn.n != robot.n:
+        if drawn.n != robot.n:
             return simple
         placement = _placement(robot, drawn, np.random.default_rng(0))
-        parts = urdf_parts(drawn, path) if placement is not None else ()
+        if placement is None:  # not the same arm after all
+            return simple
+        parts = urdf_parts(drawn, path)
         return ArmVisual(drawn, parts, placement, f"meshes of {path.name}") if parts else simple
     except RobustikError:
         return simple

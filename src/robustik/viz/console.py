@@ -296,9 +296,9 @@ class Console:
             scales = {"x": {"time": False}, "y": {"distr": 3} if log else {"auto": True}}
             return gui.add_uplot(
                 data=(x, *([np.zeros(2)] * len(labels))),
-                series=tuple(series),  # type: ignore[arg-type]
+                series=tuple(series),
                 title=title,
-                scales=scales,  # type: ignore[arg-type]
+                scales=scales,
                 legend={"show": True},
                 height=height,
                 aspect=2.0,

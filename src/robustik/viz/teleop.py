@@ -237,7 +237,7 @@ class LocalBackend:
         ctrl.reset(q)
         ctrl.step(self.robot.fk(q))
         ctrl.reset(q)
-        return ctrl.q
+        return np.asarray(ctrl.q, dtype=float)
 
     def step(self, T: FloatArray, out: Cycle) -> None:
         """One controller step."""
@@ -314,7 +314,7 @@ class ServerBackend:
     def start(self, q0: FloatArray | None) -> FloatArray:
         """Start (or restart) the session; the arm stays where the server has it (``q0`` unused)."""
         self._q = self._hello().q.copy()
-        return self._q.copy()
+        return np.array(self._q)
 
     def step(self, T: FloatArray, out: Cycle) -> None:
         """Send one command and read the reply."""
@@ -480,7 +480,7 @@ class TeleopLoop:
         self.robot = robot
         self._lock = threading.RLock()
         q = backend.start(None if q0 is None else np.asarray(q0, dtype=float))
-        self._q = np.array(q, dtype=float)
+        self._q: FloatArray = np.array(q, dtype=float)
         self._new_history()
         self._cycle = Cycle(
             np.array(q, dtype=float),
@@ -489,8 +489,8 @@ class TeleopLoop:
             np.ones(robot.n),
             np.zeros(len(backend.region_names)),
         )
-        self._hold_pose = robot.fk(self._q)
-        self._device = self._hold_pose.copy()
+        self._hold_pose: FloatArray = robot.fk(self._q)
+        self._device: FloatArray = self._hold_pose.copy()
         self._mode: Mode = "hold"
         self._script: FloatArray | None = None
         self._script_name = ""
@@ -617,7 +617,7 @@ class TeleopLoop:
     def q(self) -> FloatArray:
         """The joint command (a copy)."""
         with self._lock:
-            return self._q.copy()
+            return np.array(self._q)
 
     @property
     def mode(self) -> str:
@@ -631,17 +631,17 @@ class TeleopLoop:
     def device_pose(self) -> FloatArray:
         """(4, 4) the pose the arm follows while the deadman is engaged (a copy)."""
         with self._lock:
-            return self._device.copy()
+            return np.array(self._device)
 
     @property
     def command_pose(self) -> FloatArray:
         """(4, 4) what the arm is commanded to now: the device, the script or the hold pose."""
         with self._lock:
             if self._mode == "play" and self._script is not None:
-                return self._script[max(0, self._script_index - 1)].copy()
+                return np.array(self._script[max(0, self._script_index - 1)])
             if self._following():
-                return self._device.copy()
-            return self._hold_pose.copy()
+                return np.array(self._device)
+            return np.array(self._hold_pose)
 
     @property
     def script(self) -> tuple[str, int, int]:
