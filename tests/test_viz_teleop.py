@@ -48,13 +48,16 @@ def test_the_arm_follows_the_device_only_while_it_is_held_or_the_deadman_is_on(l
     loop.grab(1, True)
     assert loop.mode == "follow"
     assert wait_until(lambda: np.linalg.norm(loop.robot.fk(loop.q)[:3, 3] - target[:3, 3]) < 1e-6)
-    loop.set_device(1, shifted(target, 0.05))
+    further = shifted(target, 0.05)
+    loop.set_device(1, further)
     time.sleep(0.01)
     loop.grab(1, False)  # released mid-motion: the arm stops where it is
     assert loop.mode == "hold"
+    time.sleep(0.3)  # the controller brakes
     q = loop.q
     time.sleep(0.2)
-    assert np.max(np.abs(loop.q - q)) < 1e-3  # only the braking of the last cycles
+    np.testing.assert_allclose(loop.q, q, atol=1e-9)  # and holds where it stopped, short of the target
+    assert np.linalg.norm(loop.robot.fk(q)[:3, 3] - further[:3, 3]) > 0.01
     loop.set_deadman(1, True)
     loop.set_device(1, target)
     assert wait_until(lambda: np.linalg.norm(loop.robot.fk(loop.q)[:3, 3] - target[:3, 3]) < 1e-6)
@@ -92,7 +95,8 @@ def test_a_script_plays_then_the_arm_holds_at_its_end(loop):
     loop.play(1, "line", script)
     assert loop.mode == "play" and loop.script[0] == "line"
     assert wait_until(lambda: loop.mode == "hold", timeout=3)
-    np.testing.assert_allclose(loop.robot.fk(loop.q)[:3, 3], script[-1, :3, 3], atol=1e-6)
+    # It holds at the script's last pose (reached within the controller's braking).
+    assert wait_until(lambda: np.linalg.norm(loop.robot.fk(loop.q)[:3, 3] - script[-1, :3, 3]) < 1e-6)
     with pytest.raises(InvalidInput):
         loop.play(1, "bad", np.zeros((3, 3)))
 
@@ -197,3 +201,16 @@ def test_robustik_view_refuses_bad_arguments(capsys):
     assert "--connect takes HOST:PORT" in capsys.readouterr().err
     assert cli.main(["view", "puma560", "--duration", "-1"]) == 2
     assert cli.main(["view", "puma560", "--scheme", "Nonsense", "--port", "0"]) == 2
+
+
+def test_the_library_and_the_command_line_import_neither_viser_nor_playwright():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, robustik, robustik.cli, robustik.viz.replay, robustik.sim.report\n"
+        "robustik.cli.build_parser()\n"
+        "print(sorted(m for m in ('viser', 'playwright', 'trimesh') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
