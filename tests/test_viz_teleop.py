@@ -214,3 +214,17 @@ def test_the_library_and_the_command_line_import_neither_viser_nor_playwright():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_a_scenario_script_starts_where_the_arm_is_and_ends_as_the_scenario():
+    from robustik.sim.scenarios import build_scenario
+    from robustik.viz.teleop import postures, scenario_script
+
+    robot = robots.get("puma560")
+    table = postures(robot)
+    assert {"nominal", "mid-range", "wrist singular"} <= set(table)
+    assert all(robot.within_limits(q) for q in table.values())
+    q = table["mid-range"]
+    script = scenario_script(robot, "track", q, 300.0)
+    np.testing.assert_allclose(script[0], robot.fk(q), atol=1e-5)  # the approach's first small step
+    np.testing.assert_allclose(script[-1], build_scenario(robot, "track").targets[-1])

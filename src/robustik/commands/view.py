@@ -41,6 +41,7 @@ def add_parser(sub: Any) -> None:
 
 def build_console(args: argparse.Namespace) -> Any:
     """The console the arguments describe (not started)."""
+    from robustik.sim.workspace import Workspace
     from robustik.viz import arm
     from robustik.viz.console import Console
     from robustik.viz.teleop import LocalBackend, ServerBackend, TeleopLoop
@@ -55,7 +56,8 @@ def build_console(args: argparse.Namespace) -> Any:
         backend: Any = ServerBackend(robot, host, int(port))
     else:
         backend = LocalBackend(robot, args.scheme, rate_hz=args.rate)
-    return Console(TeleopLoop(backend), visual, host=args.host, port=args.port)
+    q0 = None if args.connect else Workspace(robot).nominal_q  # far from singularities and limits
+    return Console(TeleopLoop(backend, q0), visual, host=args.host, port=args.port)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -105,7 +105,7 @@ class Console:
 
             scenarios = tuple(SCENARIOS)
         self._scenarios = scenarios
-        self._postures: dict[str, FloatArray] | None = None
+        self._postures = postures(self.robot)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="medium", dark_mode=False)
         self._gizmos: dict[int, Any] = {}
@@ -270,7 +270,7 @@ class Console:
                 "Task mask and redundancy objective: not offered by this controller (a full 6-D pose task)."
             )
         with gui.add_folder("Posture and scenarios"):
-            self._posture = gui.add_dropdown("Posture", ("nominal", "mid-range"), initial_value="nominal")
+            self._posture = gui.add_dropdown("Posture", tuple(self._postures), initial_value="nominal")
             reset = gui.add_button("Reset to posture")
             reset.on_click(self._reset)
             self._scenario = gui.add_dropdown("Scenario", self._scenarios, initial_value=self._scenarios[0])
@@ -439,16 +439,9 @@ class Console:
         }
         self._do(event, lambda c: self.loop.configure(c, **settings))
 
-    def _posture_table(self) -> dict[str, FloatArray]:
-        if self._postures is None:
-            self._postures = postures(self.robot)
-            self._posture.options = tuple(self._postures)
-        return self._postures
-
     def _reset(self, event: Any) -> None:
-        table = self._posture_table()
-        name = str(self._posture.value)
-        self._do(event, lambda c: self.loop.reset(c, table.get(name, table["nominal"])))
+        q0 = self._postures[str(self._posture.value)]
+        self._do(event, lambda c: self.loop.reset(c, q0))
 
     def _play(self, event: Any) -> None:
         name = str(self._scenario.value)
