@@ -176,13 +176,13 @@ def run(args: argparse.Namespace) -> int:
                 progress.update(task, description=f"{name}: plotting {quantity}")
                 fig.images.append(plot(runs, out / f"{name}_{quantity}.png"))
                 progress.advance(task)
+            pair = [r for r in runs if r.scheme in (ours, "Undamped")]
             if not args.no_replay:
                 from robustik.viz.replay import replay_block
 
-                fig.replay = replay_block(robot, [r for r in runs if r.scheme in (ours, "Undamped")])
+                fig.replay = replay_block(robot, pair)
             if name in animated:
                 progress.update(task, description=f"{name}: animating")
-                pair = [r for r in runs if r.scheme in (ours, "Undamped")]
                 fig.animation = plots.animate(robot, pair, out / f"{name}.gif", frames=frames)
                 progress.advance(task)
             figures.append(fig)
