@@ -1,4 +1,9 @@
-"""The controller: exact tracking, safety (limits, speeds, NaN), rejected commands, both code paths."""
+"""The controller: exact tracking, safety (limits, speeds, accelerations, NaN), rejected commands.
+
+The bounded solve (the default) and the paper's scaled method (``solve="scaled"``) are both covered;
+the stages have their own tests (test_controller_lsq, test_controller_bounds,
+test_controller_redundancy).
+"""
 
 from __future__ import annotations
 
@@ -10,8 +15,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from robustik import InvalidInput, InvalidParameter, Joint, Robot, robots
-from robustik.controller import Controller
-from robustik.schemes import Constant, Paper, Undamped
+from robustik.controller import RECOVERING, Controller
+from robustik.schemes import Constant, Paper, SingularValues, Undamped
 from robustik.spatial import rotz, so3_exp, transl
 
 
@@ -32,15 +37,21 @@ NOMINAL = {
 }
 
 
+# The paper's method (one solve scaled to the speed limits), for the tests of its scaling, budget and
+# braking.
+SCALED = {"solve": "scaled"}
+
+
+@pytest.mark.parametrize("solve", ["bounded", "scaled"])
 @pytest.mark.parametrize("name", sorted(NOMINAL))
-def test_exact_tracking_away_from_singularities(name):
+def test_exact_tracking_away_from_singularities(name, solve):
     robot = robots.get(name)
-    ctrl = Controller(robot)
+    ctrl = Controller(robot, scheme=Paper(robot), solve=solve)
     q0 = NOMINAL[name]
     ctrl.reset(q0)
-    # A smooth path: FK of a slow joint-space wiggle, 2 s at 300 Hz.
+    # A smooth path from rest: FK of a slow joint-space wiggle, 2 s at 300 Hz.
     t = np.arange(600) / 300.0
-    Q = q0 + 0.15 * np.sin(2 * np.pi * 0.5 * t)[:, None] * np.array([1, -0.5, 0.7, 1, -1, 0.5])
+    Q = q0 + 0.15 * np.sin(np.pi * 0.25 * t**2)[:, None] * np.array([1, -0.5, 0.7, 1, -1, 0.5])
     targets = robot.fk(Q)
     for T in targets:
         q = ctrl.step(T)
@@ -53,7 +64,7 @@ def test_exact_tracking_away_from_singularities(name):
 
 def test_single_solve_is_exact_without_refinement():
     robot = robots.puma560()
-    ctrl = Controller(robot, refine=0)
+    ctrl = Controller(robot, refine=0, **SCALED)
     q0 = NOMINAL["puma560"]
     ctrl.reset(q0)
     T = robot.fk(q0 + 1e-3)
@@ -131,11 +142,22 @@ def test_parameters_are_validated():
     for budget in (0.0, -0.5, 1.5, math.nan, "0.9", True):
         with pytest.raises(InvalidParameter):
             Controller(robot, correction_budget=budget)
-    # Not a number: the project's error, not a TypeError from deep inside.
+    # Not a number: the project's error, not a TypeError from deep inside. (None is the default of
+    # the tip-speed bounds and means no braking for correction_brake_time.)
     for option in ("rate_hz", "max_linear_speed", "max_angular_speed", "correction_brake_time", "refine"):
-        for bad in ("fast", None if option != "correction_brake_time" else "0.1", True):
+        nullable = option in ("max_linear_speed", "max_angular_speed", "correction_brake_time")
+        for bad in ("fast", "0.1" if nullable else None, True):
             with pytest.raises(InvalidParameter, match=option):
                 Controller(robot, **{option: bad})
+    for bad in (0.0, -1.0, math.nan, [1.0, 2.0], "fast"):
+        with pytest.raises(InvalidParameter, match="max_acceleration"):
+            Controller(robot, max_acceleration=bad)
+    with pytest.raises(InvalidParameter, match="max_speed"):
+        Controller(robot, max_speed="fast")
+    with pytest.raises(InvalidParameter, match="solve"):
+        Controller(robot, solve="fast")  # type: ignore[arg-type]
+    with pytest.raises(InvalidParameter, match="redundancy"):
+        Controller(robot, redundancy="posture")  # type: ignore[arg-type]
     for bad in (math.inf, math.nan, 1.5):
         with pytest.raises(InvalidParameter, match="refine"):
             Controller(robot, refine=bad)
@@ -145,7 +167,8 @@ def test_correction_budget_keeps_the_request_within_the_limits():
     robot = robots.ur5()
     q0 = NOMINAL["ur5"]
     far = robot.fk(q0 + 0.5)  # an error to correct, not the command's motion (no previous command)
-    wide = {"max_linear_speed": 100.0, "max_angular_speed": 100.0}  # only the budget bounds the step
+    # Only the budget bounds the step.
+    wide = {"max_linear_speed": 100.0, "max_angular_speed": 100.0, **SCALED}
     free = Controller(robot, scheme=Constant(robot, 0.0), correction_budget=None, **wide)
     free.reset(q0)
     free.step(far)
@@ -177,7 +200,7 @@ def test_correction_budget_keeps_the_request_within_the_limits():
 def test_command_motion_is_fed_forward_and_the_correction_budgeted():
     robot = robots.ur5()
     q0 = NOMINAL["ur5"]
-    wide = {"max_linear_speed": 100.0, "max_angular_speed": 100.0}  # only the budget bounds the step
+    wide = {"max_linear_speed": 100.0, "max_angular_speed": 100.0, **SCALED}  # only the budget bounds it
     ctrl = Controller(robot, scheme=Constant(robot, 0.0), correction_budget=0.5, **wide)
     ctrl.reset(q0)
     T1 = transl(0.1, 0.0, 0.0) @ robot.fk(q0)  # 0.1 m away: a large error after the first step
@@ -211,6 +234,7 @@ def test_budget_never_slows_the_command_motion_itself():
             correction_budget=budget,
             max_linear_speed=100.0,
             max_angular_speed=100.0,
+            **SCALED,
         )
         ctrl.reset(q0)
         ctrl.step(robot.fk(q0))
@@ -230,6 +254,7 @@ def test_far_command_is_speed_limited_with_direction_kept():
         max_linear_speed=100.0,
         max_angular_speed=100.0,
         correction_budget=None,
+        **SCALED,
     )
     ctrl.reset(NOMINAL["ur5"])
     ctrl.step(robot.fk(NOMINAL["ur5"] + 0.5))
@@ -243,7 +268,7 @@ def test_far_command_is_speed_limited_with_direction_kept():
 
 def test_task_step_is_bounded():
     robot = robots.puma560()
-    ctrl = Controller(robot, max_linear_speed=0.3, correction_budget=None)
+    ctrl = Controller(robot, max_linear_speed=0.3, correction_budget=None, **SCALED)
     q0 = NOMINAL["puma560"]
     ctrl.reset(q0)
     T = robot.fk(q0)
@@ -254,27 +279,9 @@ def test_task_step_is_bounded():
     assert rec.pos_error == pytest.approx(0.5)
 
 
-def test_fused_and_generic_paths_agree():
+def test_scheme_diagnostics_are_current_after_a_step():
     robot = robots.puma560()
-    fused = Controller(robot, scheme=Paper(robot))
-    generic = Controller(robot, scheme=Paper(robot))
-    generic._paper_arrays = None  # force the Python path (scheme.update between compiled calls)
-    q0 = np.radians([0, 45, -40, 5, 3, 0])  # inside the wrist region
-    fused.reset(q0)
-    generic.reset(q0)
-    T0 = robot.fk(q0)
-    for k in range(300):
-        T = transl(0.3 * math.sin(k / 40), 0.1 * math.cos(k / 30), 0) @ T0
-        T = T @ rotz(0.5 * math.sin(k / 50))
-        # Equal up to rounding: the chain kernel is inlined into different compiled contexts.
-        np.testing.assert_allclose(fused.step(T), generic.step(T), rtol=0, atol=1e-12)
-        assert fused.last.damping == pytest.approx(generic.last.damping, rel=1e-9, abs=1e-15)
-    assert fused.last.refined == generic.last.refined
-
-
-def test_scheme_diagnostics_are_current_after_a_fused_step():
-    robot = robots.puma560()
-    ctrl = Controller(robot)
+    ctrl = Controller(robot, scheme=Paper(robot))
     q0 = np.radians([0, 45, -40, 5, 3, 0])  # inside the wrist region
     ctrl.reset(q0)
     ctrl.step(robot.fk(q0))
@@ -351,6 +358,7 @@ def test_property_outputs_are_safe_and_rejections_change_nothing(episode):
     robot = ctrl.robot
     rng = np.random.default_rng(seed)
     ctrl.reset(robot.random_q(rng))
+    previous = np.zeros(robot.n)
     for T in commands:
         before = ctrl.q
         ramps = np.array(ctrl.scheme.ramps)
@@ -359,17 +367,22 @@ def test_property_outputs_are_safe_and_rejections_change_nothing(episode):
         except InvalidInput:
             np.testing.assert_array_equal(ctrl.q, before)
             np.testing.assert_array_equal(ctrl.scheme.ramps, ramps)
+            previous = ctrl.state().dq
             continue
         assert np.all(np.isfinite(q))
         assert np.all(q >= robot.lower) and np.all(q <= robot.upper)
         assert np.all(np.abs(q - before) <= ctrl.max_speed * ctrl.dt * (1 + 1e-12))
+        step = q - before
+        assert np.all(np.abs(step - previous) <= ctrl.max_acceleration * ctrl.dt**2 * (1 + 1e-9) + 1e-15)
+        previous = step
 
 
-def test_default_schemes():
-    from robustik.schemes import SingularValues
-
-    assert isinstance(Controller(robots.puma560()).scheme, Paper)
-    assert isinstance(Controller(robots.planar((1.0, 0.5))).scheme, SingularValues)
+def test_default_scheme_damps_for_conditioning_only():
+    for robot in (robots.puma560(), robots.planar((1.0, 0.5))):
+        scheme = Controller(robot).scheme
+        assert isinstance(scheme, SingularValues)
+        assert scheme.damping_max == pytest.approx(scheme.edge**2)
+        assert scheme.weight_min_singular == 1.0
 
 
 def test_undamped_at_exact_singularity_stays_finite():
@@ -398,7 +411,7 @@ def test_correction_comes_to_rest_with_bounded_deceleration(name, offset):
         target[:3, :3] = T0[:3, :3] @ so3_exp(np.array([0.0, 0.4, 0.1]))
     peaks = {}
     for brake_time in (0.1, None):
-        ctrl = Controller(robot, correction_brake_time=brake_time)
+        ctrl = Controller(robot, correction_brake_time=brake_time, **SCALED)
         ctrl.reset(q0)
         ctrl.step(T0)  # at rest on the spot: the held command is then all correction
         qs = [ctrl.q]
@@ -433,7 +446,7 @@ def test_reset_forgets_an_error_left_to_correct():
     used.reset(q0)
     for _ in range(5):
         used.step(transl(0.2, 0.0, 0.0) @ robot.fk(q0))
-    assert used.last.task_bounded
+    assert used.state().left_error
     used.reset(q0)
     fresh = Controller(robot)
     fresh.reset(q0)
@@ -443,25 +456,23 @@ def test_reset_forgets_an_error_left_to_correct():
 
 
 def test_only_an_error_left_by_a_shortened_or_weighted_step_is_split_off():
-    # White box: cmd[4, 1] is the flag, out[3] says whether the task step split off the command's
-    # motion. A damped step leaves its residual to the next step's dx = e (the fast path); a shortened
-    # one (here: a far command) makes the next step split and brake.
+    # The state's left_error says that the next step splits off the command's motion. A damped step
+    # leaves its residual to the next step's dx = e (the fast path); a shortened one (here: a far
+    # command) makes the next step split and brake.
     robot = robots.puma560()
     q0 = NOMINAL["puma560"]
     T0 = robot.fk(q0)
-    ctrl = Controller(robot, scheme=Constant(robot, 1e-3))
+    ctrl = Controller(robot, scheme=Constant(robot, 1e-3), **SCALED)
     ctrl.reset(q0)
     target = transl(0.0003, 0.0, 0.0) @ T0  # 0.3 mm: within the bounds and the budget
     ctrl.step(target)
     assert ctrl.last.damping > 0.0 and ctrl.flags == 0
     assert np.linalg.norm(robot.fk(ctrl.q)[:3, 3] - target[:3, 3]) > 1e-9  # the damped step's residual
-    assert ctrl._cmd[4, 1] == 0.0
+    assert not ctrl.state().left_error
     ctrl.step(transl(0.0006, 0.0, 0.0) @ T0)
-    assert ctrl._out[3] == 0.0  # the fast path, dx = e
+    assert not ctrl.state().left_error  # the fast path, dx = e
     ctrl.step(transl(0.1, 0.0, 0.0) @ T0)  # far: shortened
-    assert ctrl.last.task_bounded and ctrl._cmd[4, 1] == 1.0
-    ctrl.step(transl(0.1, 0.0, 0.0) @ T0)
-    assert ctrl._out[3] == 1.0  # split off, budgeted and braked
+    assert ctrl.last.task_bounded and ctrl.state().left_error
 
 
 # --- defects found by review ----------------------------------------------------------------------
@@ -495,7 +506,7 @@ def test_chan_lawrence_damps_by_the_whole_error_not_the_bounded_step():
     robot = robots.puma560()
     q0 = NOMINAL["puma560"]
     scheme = ChanLawrence(robot)
-    ctrl = Controller(robot, scheme=scheme)
+    ctrl = Controller(robot, scheme=scheme, max_linear_speed=1.0)
     ctrl.reset(q0)
     target = transl(0.3, 0.0, 0.0) @ robot.fk(q0)  # 0.3 m away: the task step is bounded to 3.3 mm
     ctrl.step(target)
@@ -528,3 +539,141 @@ def test_jitter_of_a_still_command_by_a_singularity_does_not_flip_the_weights(sc
     # The ramps may settle over the first few dozen steps; after that the weights are constant.
     assert np.count_nonzero(changed[100:]) == 0
     assert np.count_nonzero(changed) <= 50
+
+
+# --- the bounded solve, end to end -----------------------------------------------------------------
+
+
+def test_a_bounded_step_minimises_the_cost_over_the_step_bounds():
+    from scipy.optimize import lsq_linear
+
+    robot = robots.ur5()
+    q0 = NOMINAL["ur5"]
+    alpha = 1e-3
+    ctrl = Controller(robot, scheme=Constant(robot, alpha), refine=0, correction_budget=None)
+    ctrl.reset(q0)
+    rng = np.random.default_rng(3)
+    for _ in range(6):
+        T = robot.fk(ctrl.q + rng.normal(0, 0.2, 6))  # far: several joints at their bounds
+        J = robot.jacobian(ctrl.q)
+        ctrl.step(T)
+        rec = ctrl.last
+        lo, hi = rec.step_bounds
+        wx = ctrl.scheme.wx
+        A = np.vstack([wx[:, None] * J, math.sqrt(alpha) * np.eye(6)])
+        b = np.concatenate([wx * rec.dx, np.zeros(6)])
+        ref = lsq_linear(A, b, bounds=(lo, hi), method="bvls", tol=1e-15)
+        np.testing.assert_allclose(rec.dq_requested, ref.x, atol=1e-12)
+        assert rec.speed_limited or rec.accel_limited
+
+
+def test_steps_start_from_rest_within_the_acceleration_limits_and_brake_before_a_limit():
+    robot = robots.puma560()
+    q0 = NOMINAL["puma560"].copy()
+    ctrl = Controller(robot, recovery_time=None)  # (with it, the arm would go round the other way)
+    ctrl.reset(q0)
+    # A command that turns the arm about the base at 1.5 rad/s (after a smooth start) until joint 1
+    # would be 1 rad beyond its upper limit, then holds: no other joint turns the arm about z.
+    t = np.arange(1, 901) / ctrl.rate_hz
+    q1 = q0[0] + 1.5 * np.where(t < 0.5, t**2, t - 0.25)
+    q1 = np.minimum(q1, robot.upper[0] + 1.0)
+    qs = [q0]
+    for value in q1:
+        q_cmd = q0.copy()
+        q_cmd[0] = value
+        qs.append(ctrl.step(robot.fk(q_cmd)))
+    Q = np.array(qs)
+    v = np.diff(Q, axis=0) / ctrl.dt
+    a = np.diff(np.concatenate([np.zeros((1, 6)), v]), axis=0) / ctrl.dt
+    assert np.all(Q <= robot.upper) and np.all(Q >= robot.lower)
+    assert np.all(np.abs(v) <= ctrl.max_speed * (1 + 1e-9))
+    assert np.all(np.abs(a) <= ctrl.max_acceleration * (1 + 1e-6))
+    assert Q[-1, 0] == pytest.approx(robot.upper[0], abs=1e-9)  # it got there and stopped
+    assert np.max(np.abs(v[-50:, 0])) < 1e-9
+
+
+def test_the_literal_method_is_the_paper_as_printed():
+    robot = robots.puma560()
+    ctrl = Controller.literal(robot)
+    assert ctrl.solve == "scaled" and ctrl.refine == 0 and ctrl.redundancy is None
+    assert ctrl.correction_budget is None and ctrl.correction_brake_time is None
+    scheme = ctrl.scheme
+    assert isinstance(scheme, Paper) and not scheme.directional_weights and scheme.ramp_rise == 1.0
+    assert scheme.limit_damping_max == scheme.damping_max == 0.02
+    # A far command: one solve scaled uniformly (direction kept), so the step is not the bounded one.
+    ctrl.reset(NOMINAL["puma560"])
+    ctrl.step(transl(0.3, 0.0, 0.0) @ robot.fk(NOMINAL["puma560"]))
+    rec = ctrl.last
+    cos = rec.dq @ rec.dq_requested / np.linalg.norm(rec.dq) / np.linalg.norm(rec.dq_requested)
+    assert cos == pytest.approx(1.0, abs=1e-12)
+
+
+def test_state_is_what_a_cycle_carries_to_the_next():
+    robot = robots.ur5()
+    ctrl = Controller(robot)
+    q0 = NOMINAL["ur5"]
+    ctrl.reset(q0)
+    state = ctrl.state()
+    assert state.command is None and not state.left_error
+    np.testing.assert_array_equal(state.q, q0)
+    np.testing.assert_array_equal(state.posture, q0)
+    T = robot.fk(q0 + 1e-3)
+    ctrl.step(T)
+    state = ctrl.state()
+    np.testing.assert_array_equal(state.command, T)
+    np.testing.assert_array_equal(state.q, ctrl.q)
+    np.testing.assert_array_equal(state.dq, ctrl.last.dq)
+    state.q[:] = 0.0  # a copy
+    assert np.all(ctrl.q != 0.0)
+
+
+def test_a_redundant_arm_moves_in_the_null_space_towards_its_posture():
+    from robustik.controller import Posture
+
+    robot = robots.panda()
+    q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
+    ctrl = Controller(robot, redundancy=Posture(gain=2.0))
+    ctrl.reset(q0)
+    # Start elsewhere on the self-motion of q0's pose, with q0 as the posture to return to (the
+    # posture is the reset configuration: set it afterwards, white box).
+    from robustik import ik
+
+    T0 = robot.fk(q0)
+    other = ik(robot, T0, q0=q0 + np.array([0.4, 0.0, -0.4, 0.0, 0.3, 0.0, 0.0]), seed=0, secondary="q0")
+    assert other.success and np.linalg.norm(other.q - q0) > 0.1
+    target = robot.fk(other.q)
+    ctrl.reset(other.q)
+    ctrl._st.posture[:] = q0
+    distances = []
+    for _ in range(900):
+        q = ctrl.step(target)
+        err = np.abs(robot.fk(q) - target).max()
+        assert err < 1e-6, err  # the task is kept
+        distances.append(np.linalg.norm(q - q0))
+    assert distances[-1] < 0.5 * distances[0]
+
+
+def test_a_still_command_blocked_by_a_limit_is_reached_the_other_way_round():
+    # The command turns the arm about the base to 1 rad beyond joint 1's upper limit and holds: the
+    # pose is reachable (joint 1 at upper + 1 - 2 pi, or another branch). Tracking stops at the limit;
+    # held there without progress, the arm recovers to a configuration that reaches it, and ends exact.
+    robot = robots.puma560()
+    q0 = NOMINAL["puma560"].copy()
+    ctrl = Controller(robot)
+    ctrl.reset(q0)
+    q_cmd = q0.copy()
+    q_cmd[0] = robot.upper[0] + 1.0
+    target = robot.fk(q_cmd)
+    flags = 0
+    qs = [q0]
+    for _ in range(1500):
+        qs.append(ctrl.step(target))
+        flags |= ctrl.flags
+    assert flags & RECOVERING and ctrl.recoveries == 1
+    np.testing.assert_allclose(robot.fk(qs[-1]), target, atol=1e-9)
+    Q = np.array(qs)
+    v = np.diff(Q, axis=0) / ctrl.dt
+    a = np.diff(np.concatenate([np.zeros((1, 6)), v]), axis=0) / ctrl.dt
+    assert np.all(Q <= robot.upper) and np.all(Q >= robot.lower)
+    assert np.all(np.abs(v) <= ctrl.max_speed * (1 + 1e-9))
+    assert np.all(np.abs(a) <= ctrl.max_acceleration * (1 + 1e-6))

@@ -358,7 +358,7 @@ def test_one_kilohertz_for_two_seconds_loses_nothing():
 
 
 def test_watchdog_holds_and_resumes_without_a_jump():
-    ctrl = Controller(ROBOT, rate_hz=1000.0)
+    ctrl = Controller(ROBOT, rate_hz=1000.0, max_linear_speed=1.0, max_angular_speed=2.0)
     max_step = ctrl.max_speed * ctrl.dt
     # 50 ms: long enough that a loaded machine's scheduling hiccup between paced commands does not
     # trip it, short against the 250 ms of silence below.

@@ -34,13 +34,17 @@ import numpy.typing as npt
 
 from robustik.controller import step as kernel
 from robustik.controller.foresight import P_BEST_SCORE as PROBE_BEST
+from robustik.controller.foresight import P_NEAR as PROBE_NEAR
 from robustik.controller.redundancy import NO_OBJECTIVE, Foresight, Objective
 from robustik.controller.step import (
     ACCEL_LIMITED,
     HELD,
     LIMIT_CLAMPED,
+    M_RECOVERING,
+    RECOVERING,
     SOLVER_FLOOR,
     SPEED_LIMITED,
+    STUCK,
     TASK_BOUNDED,
     control_cycle,
 )
@@ -56,12 +60,15 @@ __all__ = [
     "DEFAULT_MAX_SPEED",
     "HELD",
     "LIMIT_CLAMPED",
+    "RECOVERING",
     "SOLVER_FLOOR",
     "SPEED_LIMITED",
+    "STUCK",
     "TASK_BOUNDED",
     "Controller",
     "ControllerState",
     "StepRecord",
+    "default_scheme",
 ]
 
 DEFAULT_MAX_SPEED = (2.0, 0.5)
@@ -70,16 +77,19 @@ fallback so that the bounds always limit the rates, not a property of any robot.
 
 DEFAULT_ACCELERATION_TIME = 0.1
 """[s] The default acceleration limit of a joint is its speed limit over this time: from rest to full
-speed in 0.1 s. Robot descriptions (URDF, DH) carry no acceleration limits; this one is 5-10 times
-what the exact paths of the tracking evaluation need (about 2-5 rad/s^2 against 21-32 rad/s^2 for
-speed limits of 2.1-3.2 rad/s) and of the order of real arms' (Franka's 7.5-20 rad/s^2 for the
-Panda), and it matches the correction's braking (``correction_brake_time``)."""
+speed in 0.1 s. Robot descriptions (URDF, DH) carry no acceleration limits; this one is several
+times what smooth teleoperated motion needs, of the order of real arms' limits, and the same as the
+correction's braking (``correction_brake_time``); ``docs/method.md`` gives the figures."""
 
 DEFAULT_REDUNDANCY = Foresight()
 """The default secondary objective of a redundant arm."""
 
 _F64 = np.dtype(np.float64)
+# [m/s, rad/s] The tip-speed bounds of the scaled (paper's) method, whose one unbounded solve needs
+# a short task step for its linearisation to hold.
+_SCALED_TIP_SPEEDS = (1.0, 2.0)
 _VELOCITY_TIME = 0.1  # [s] the time constant of the command velocity's estimate
+_RECOVERY_ATTEMPTS = 6  # position-IK solves (different restarts) when the arm is stuck
 
 
 @dataclass(frozen=True)
@@ -188,17 +198,27 @@ def _same_geometry(a: Robot, b: Robot) -> bool:
     return bool(np.allclose(Ta, Tb, rtol=0.0, atol=tol) and np.allclose(Ja, Jb, rtol=0.0, atol=tol))
 
 
-def _default_scheme(robot: Robot) -> Scheme:
-    from robustik.robots.singularities import has_builtin_regions
+def default_scheme(robot: Robot) -> Scheme:
+    """The controller's default scheme: damping for conditioning only (the bounds do the limiting).
 
-    if has_builtin_regions(robot):
-        return Paper(robot)
-    return SingularValues(robot)
+    :meth:`SingularValues.conditioning <robustik.schemes.SingularValues.conditioning>`, for every
+    robot: its regions are the singular values themselves, so it damps near every singularity, also
+    those that a robot's hand-derived regions leave out. (:meth:`Paper.conditioning
+    <robustik.schemes.Paper.conditioning>`, the paper's geometric regions narrowed to the same
+    criterion, did as well on the Puma 560 and missed a singularity of the UR5 that its regions do
+    not describe: ``docs/method.md``.)
+    """
+    return SingularValues.conditioning(robot)
 
 
 def _joint_values(value: npt.ArrayLike, n: int, what: str) -> FloatArray:
-    """(n,) finite values > 0 from one value or n (``inf`` allowed where ``what`` says so)."""
-    arr = np.array(value, dtype=float).reshape(-1)
+    """(n,) floats from one value or n; InvalidParameter if they are not numbers (bools are not)."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise InvalidParameter(f"{what} must be numbers, got {value!r}")
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameter(f"{what} must be numbers, got {value!r}: {exc}") from None
     if arr.size == 1:
         arr = np.full(n, float(arr[0]))
     return arr
@@ -209,9 +229,8 @@ class Controller:
 
     Args:
         robot: The arm.
-        scheme: The damping and weighting scheme; default :class:`~robustik.schemes.Paper` for a
-            robot with built-in singularity regions, :class:`~robustik.schemes.SingularValues`
-            otherwise. The scheme's task weights ``wx`` are used.
+        scheme: The damping and weighting scheme; default :func:`default_scheme` (damping for
+            conditioning only). The scheme's task weights ``wx`` are used.
         rate_hz: Control rate [Hz]; ``dt = 1 / rate_hz``.
         max_speed: (n,) joint speed limits [rad/s or m/s] (or one value for all); default the
             robot's, with :data:`DEFAULT_MAX_SPEED` where the robot gives none.
@@ -222,10 +241,12 @@ class Controller:
             part; the command's motion and the correction of an older error are each bounded by
             it). Default ``None``: the largest speed the joints' speed limits can give the tip (the
             sum over revolute joints of the speed limit times the reach, plus the prismatic joints'
-            speed limits), so that no motion the arm can follow is shortened. Give a smaller value
-            to limit the tip's speed.
+            speed limits), so that no motion the arm can follow is shortened; 1 m/s for the scaled
+            method, whose one unbounded solve needs a short task step. Give a smaller value to limit
+            the tip's speed.
         max_angular_speed: Bound of the tip's angular speed a step asks for [rad/s] (likewise).
-            Default ``None``: the sum of the revolute joints' speed limits.
+            Default ``None``: the sum of the revolute joints' speed limits; 2 rad/s for the scaled
+            method.
         correction_budget: The fraction of each joint's speed limit, in (0, 1], that the correction
             of an error left from previous cycles may bring a joint's step up to (the command's own
             motion is never slowed by it), or ``None`` for no budget. Default 0.9: a tenth of each
@@ -239,6 +260,12 @@ class Controller:
         solve: ``"bounded"`` (default): the weighted cost minimised over each joint's interval of
             speed, acceleration and limits; ``"scaled"``: the paper's method, one solve scaled
             uniformly to the speed limits and clipped at the position limits.
+        recovery_time: How long [s] the arm may make no progress towards a still command while a
+            joint is held at its limit (a local minimum of the error within the limits, e.g. a
+            wrist roll stopped at its limit that the other way round would reach) before the
+            controller looks for another configuration that reaches the command (position IK from
+            the current one) and moves there joint by joint within the bounds, then tracks again;
+            ``None``: never (bounded solve only).
         redundancy: The secondary objective of a redundant arm (n > 6), run in the null space of
             the task (bounded solve only): :class:`~robustik.controller.redundancy.Posture`
             (default, towards the configuration of the last reset),
@@ -264,6 +291,7 @@ class Controller:
         correction_brake_time: float | None = 0.1,  # [s]
         refine: int = 2,
         solve: Literal["bounded", "scaled"] = "bounded",
+        recovery_time: float | None = 0.1,  # [s]
         redundancy: Objective | None = DEFAULT_REDUNDANCY,
     ) -> None:
         for name, value in (
@@ -271,9 +299,10 @@ class Controller:
             ("max_linear_speed", 1.0 if max_linear_speed is None else max_linear_speed),
             ("max_angular_speed", 1.0 if max_angular_speed is None else max_angular_speed),
             ("correction_brake_time", 1.0 if correction_brake_time is None else correction_brake_time),
+            ("recovery_time", 1.0 if recovery_time is None else recovery_time),
         ):
             if not _positive_finite(value):
-                none = " or None" if name == "correction_brake_time" else ""
+                none = " or None" if name in ("correction_brake_time", "recovery_time") else ""
                 raise InvalidParameter(f"{name} must be finite and > 0{none}, got {value!r}")
         budget_ok = _is_real(correction_budget) and 0.0 < correction_budget <= 1.0  # type: ignore[operator]
         if correction_budget is not None and not budget_ok:
@@ -285,7 +314,7 @@ class Controller:
         if redundancy is not None and not hasattr(redundancy, "kind"):
             raise InvalidParameter(f"redundancy must be an objective or None, got {redundancy!r}")
         self.robot = robot
-        self.scheme: Scheme = _default_scheme(robot) if scheme is None else scheme
+        self.scheme: Scheme = default_scheme(robot) if scheme is None else scheme
         if not _same_geometry(self.scheme.robot, robot):
             raise InvalidParameter(
                 f"the scheme was built for another robot ({self.scheme.robot.name!r}, whose joints, "
@@ -340,9 +369,17 @@ class Controller:
         pr.ones[:] = 1.0
         revolute = np.array(robot.joint_types) != "prismatic"
         if max_linear_speed is None:
-            max_linear_speed = float(robot.reach * speed[revolute].sum() + speed[~revolute].sum())
+            max_linear_speed = (
+                float(robot.reach * speed[revolute].sum() + speed[~revolute].sum())
+                if solve == "bounded"
+                else _SCALED_TIP_SPEEDS[0]
+            )
         if max_angular_speed is None:
-            max_angular_speed = float(speed[revolute].sum()) if np.any(revolute) else 1.0
+            max_angular_speed = (
+                (float(speed[revolute].sum()) if np.any(revolute) else 1.0)
+                if solve == "bounded"
+                else _SCALED_TIP_SPEEDS[1]
+            )
         self.max_linear_speed = float(max_linear_speed)
         self.max_angular_speed = float(max_angular_speed)
         s = pr.settings
@@ -357,13 +394,21 @@ class Controller:
         s[kernel.S_MARGIN] = getattr(redundancy, "margin", 0.0) or 1.0
         if isinstance(redundancy, Foresight):
             f = redundancy
-            s[kernel.S_FORESIGHT : kernel.S_FORESIGHT + 4] = (
+            s[kernel.S_FORESIGHT : kernel.S_FORESIGHT + 7] = (
                 f.turn_weight,
                 f.limit_weight,
                 f.limit_width,
                 f.margin,
+                f.slope_gain * self.dt,
+                f.distance_cost,
+                f.recovery_gain * self.dt,
             )
         s[kernel.S_VELOCITY_FILTER] = min(1.0, self.dt / _VELOCITY_TIME)
+        self.recovery_time = recovery_time
+        s[kernel.S_STUCK_STEPS] = (
+            0.0 if recovery_time is None else max(1.0, round(recovery_time * self.rate_hz))
+        )
+        self.recoveries = 0
         s[kernel.S_RATE] = self.rate_hz
         self._st = kernel.state_views(self._state, n)
         self._sc = kernel.scratch_views(self._scratch, n)
@@ -391,8 +436,6 @@ class Controller:
             scheme,
             rate_hz,
             max_speed,
-            max_linear_speed=1.0,
-            max_angular_speed=2.0,
             correction_budget=None,
             correction_brake_time=None,
             refine=0,
@@ -417,10 +460,12 @@ class Controller:
             raise InvalidInput(f"q0 is outside the joint limits at {bad}")
         self.scheme.reset(q)
         self._state[:] = 0.0
-        self._st.probe[self.robot.n + PROBE_BEST] = np.inf
-        self._st.probe[self.robot.n + PROBE_BEST + 1] = np.inf
+        memory = self._st.probe[self.robot.n :]
+        memory[PROBE_BEST : PROBE_BEST + 2] = np.inf
+        memory[PROBE_NEAR : PROBE_NEAR + 2] = np.nan
         self._st.q[:] = q
         self._st.posture[:] = q
+        self._st.anchor[:] = q
         self._sc.out[:] = 0.0
         self._ready = True
 
@@ -483,7 +528,46 @@ class Controller:
         )
         if flags < 0:
             self._reject(-flags)
+        if flags & STUCK:
+            self._recover(Tt)
         return self._st.q.copy()
+
+    def _nearest_turn(self, solution: FloatArray, q: FloatArray) -> FloatArray:
+        """``solution`` with each revolute joint turned by whole turns to be nearest ``q``, within limits."""
+        out = solution.copy()
+        revolute = np.array(self.robot.joint_types) != "prismatic"
+        turns = np.round((q - solution) / (2.0 * math.pi))
+        for k in (turns, turns - 1.0, turns + 1.0):
+            shifted = solution + 2.0 * math.pi * k
+            ok = revolute & (shifted >= self.robot.lower) & (shifted <= self.robot.upper)
+            better = ok & (np.abs(shifted - q) < np.abs(out - q))
+            out[better] = shifted[better]
+        return out
+
+    def _recover(self, target: FloatArray) -> None:
+        """Look for configurations that reach the still command ``target``; move to the nearest.
+
+        A few position-IK solves from the current configuration with different random restarts;
+        the solution the joints reach soonest (the largest ``|dq_i| / max_speed_i`` is least) wins.
+        """
+        from robustik.ik import ik
+
+        q = self._st.q.copy()
+        secondary: Literal["q0", "none"] = "q0" if self.robot.n > 6 else "none"  # near q on the self-motion
+        best, soonest = None, math.inf
+        for attempt in range(_RECOVERY_ATTEMPTS):
+            result = ik(
+                self.robot, target, q0=q, seed=_RECOVERY_ATTEMPTS * self.recoveries + attempt, max_iter=400
+            )
+            if result.success:
+                candidate = self._nearest_turn(result.q, q)
+                time = float(np.max(np.abs(candidate - q) / self.max_speed))
+                if time < soonest:
+                    best, soonest = candidate, time
+        self.recoveries += 1
+        if best is not None and np.max(np.abs(best - q)) > 1e-3:
+            self._st.recovery[:] = best
+            self._st.memory[M_RECOVERING] = 1.0
 
     def _coerce(self, target: npt.ArrayLike) -> FloatArray:
         try:

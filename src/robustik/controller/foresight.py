@@ -43,6 +43,7 @@ __all__ = [
     "PROBE",
     "PROBE_RANGE",
     "PROBE_STEP",
+    "SLOPE_STEP",
     "foresight_work_size",
     "null_direction_into",
     "probe_step",
@@ -56,6 +57,8 @@ PROBE_STEP = 0.2
 """[rad] The probe's step along the self-motion per cycle (joint-space length)."""
 PROBE_RANGE = 3.0
 """[rad] How far along the self-motion the probe walks on each side."""
+SLOPE_STEP = 0.05
+"""[rad] h: the local slope of the score along the self-motion is taken between q + h n and q - h n."""
 
 # The probe's memory (the state's ``probe`` vector after its n joint values), by slot.
 P_ACTIVE = 0  # 1 while a sweep is under way
@@ -65,7 +68,9 @@ P_SWEEP_SCORE = 3  # the best score of the sweep so far
 P_SWEEP_S = 4  # and where it was
 P_BEST_SCORE = 5  # the best score of the last finished sweep on the + side, then the - side
 P_BEST_S = 7  # and where, signed
-PROBE = 9
+P_NEAR = 9  # the scores at q + h n and q - h n (the local slope along the self-motion)
+P_PHASE = 11  # which of the two is refreshed next
+PROBE = 12
 """Entries of the probe's memory after the joint values."""
 
 _SPEED_FLOOR = 0.05  # s_0, the weighted task speed below which the worst-direction term is held
@@ -276,7 +281,8 @@ def probe_step(
         upper: (n,) upper limits.
         max_speed: (n,) speed limits.
         max_accel: (n,) acceleration limits.
-        weights: (3,) the score's weights (:func:`score_into`).
+        weights: (4,) the score's weights (:func:`score_into`), then mu, the cost per radian of a
+            point's distance along the self-motion.
         ones: (n,) ones.
         T: (4, 4) scratch.
         J: (6, n) scratch.
@@ -305,7 +311,9 @@ def probe_step(
     elif not null_direction_into(J, wx, ones, dirp, dirp, unit, work):
         done = True
     else:
+        # The score, plus a cost of the distance: a far point must be better by more to be chosen.
         s = score_into(qp, J, velocity, wx, lower, upper, max_speed, max_accel, weights, ones, work, True)
+        s += weights[3] * mem[P_S]
         if mem[P_S] > 0.0 and s < mem[P_SWEEP_SCORE]:
             mem[P_SWEEP_SCORE] = s
             mem[P_SWEEP_S] = mem[P_S]

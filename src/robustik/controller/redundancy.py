@@ -57,6 +57,7 @@ LIMIT_BARRIER = 3
 FORESIGHT_KIND = 4  # robustik.controller.foresight.FORESIGHT
 
 _CONTINUOUS_HALF_RANGE = math.pi  # [rad] a joint without limits weighs as one with a range of 2 pi
+_ROOM = 0.9  # a null-space step shortened by the box takes this fraction of the room it has
 
 
 @nb.njit(cache=True)
@@ -86,9 +87,10 @@ def objective_gradient_into(
 
     With :math:`h_i` half of joint i's range (pi for a joint without limits):
 
-    * :data:`POSTURE`: :math:`\phi = \tfrac12 \sum_i ((q_i - q^{ref}_i) / h_i)^2`, the reference a
-      posture (the controller's: the configuration of the last reset);
-    * :data:`MID_RANGE`: the same with the middle of each range as the reference;
+    * :data:`POSTURE`: :math:`\phi = \tfrac12 \sum_i (q_i - q^{ref}_i)^2`, the reference a posture
+      (the controller's: the configuration of the last reset);
+    * :data:`MID_RANGE`: :math:`\phi = \tfrac12 \sum_i ((q_i - m_i) / h_i)^2` with :math:`m_i` the
+      middle of each range (a joint counts relative to its range);
     * :data:`LIMIT_BARRIER`: :math:`\phi = \tfrac12 \sum_i (1 - d_i / m)^2` over the joints within
       m (``margin``) of a limit, :math:`d_i` the distance to the nearer limit: zero away from the
       limits, rising to 1/2 at a limit.
@@ -104,15 +106,12 @@ def objective_gradient_into(
     """
     for i in range(q.shape[0]):
         g = 0.0
-        if kind == POSTURE or kind == MID_RANGE:
+        if kind == POSTURE:
+            g = q[i] - reference[i]
+        elif kind == MID_RANGE:
             h = _half_range(lower[i], upper[i])
-            if kind == POSTURE:
-                ref = reference[i]
-            elif math.isfinite(lower[i]) and math.isfinite(upper[i]):
-                ref = 0.5 * (lower[i] + upper[i])
-            else:
-                ref = q[i]  # no middle: no pull
-            g = (q[i] - ref) / (h * h)
+            if math.isfinite(lower[i]) and math.isfinite(upper[i]):
+                g = (q[i] - 0.5 * (lower[i] + upper[i])) / (h * h)  # (a joint without limits: no pull)
         elif kind == LIMIT_BARRIER:
             up = upper[i] - q[i]
             down = q[i] - lower[i]
@@ -223,6 +222,8 @@ def null_space_step_into(
             t = min(t, max(zhi[j] - z[j], 0.0) / d)
         elif d < 0.0 and z[j] + d < zlo[j]:
             t = min(t, max(z[j] - zlo[j], 0.0) / -d)
+    if t < 1.0:
+        t *= _ROOM  # leave the refinement some room
     for j in range(n):
         z[j] = min(max(z[j] + t * direction[j], zlo[j]), zhi[j])
     return t
@@ -245,7 +246,8 @@ class Posture:
     """Stay near a posture: the configuration of the controller's last reset.
 
     Attributes:
-        gain: K [1/s]: without a task, the distance from the posture falls as ``exp(-K t)``.
+        gain: K [1/s]: the part of the distance from the posture that the self-motion can remove
+            falls as ``exp(-K t)``.
     """
 
     gain: float = 1.0
@@ -262,7 +264,8 @@ class MidRange:
     """Stay near the middle of the joint ranges (each joint's distance relative to its half range).
 
     Attributes:
-        gain: K [1/s].
+        gain: K [1/s]: a joint's distance from the middle falls at about ``K / h^2`` (h its half
+            range [rad or m]) along the self-motion.
     """
 
     gain: float = 1.0
@@ -302,14 +305,24 @@ class Foresight:
 
     Attributes:
         gain: K [1/s]: the arm moves along its self-motion at K times the distance of the best
-            point found.
+            point the probe found (0: no probe).
+        slope_gain: K_s [rad^2/s]: and at ``-K_s dS/ds``, down the local slope of the score.
+        distance_cost: mu [1/rad]: a point of the self-motion at distance s scores ``S + mu s``, so
+            a far point must be better by more to be steered to.
+        recovery_gain: K_r [1/s]: while the arm cannot follow the command (a step left an error:
+            out of reach, at a bound), its self-motion returns towards the configuration of the last
+            step that left none at ``K_r`` times the distance, so that it comes back on the branch
+            it left.
         turn_weight: gamma, the weight of the speed needed for the worst direction of the task.
         limit_weight: lambda, the weight of the limit barrier.
         limit_width: D [rad or m], the barrier's width.
         margin: The fraction by which the best point's score must beat the current one's.
     """
 
-    gain: float = 2.0
+    gain: float = 0.0
+    slope_gain: float = 0.3
+    distance_cost: float = 0.0
+    recovery_gain: float = 5.0
     turn_weight: float = 0.25
     limit_weight: float = 1.0
     limit_width: float = 0.3
@@ -319,7 +332,7 @@ class Foresight:
         from robustik.errors import InvalidParameter
 
         _check_gain(self.gain)
-        for name in ("turn_weight", "limit_weight", "margin"):
+        for name in ("slope_gain", "distance_cost", "recovery_gain", "turn_weight", "limit_weight", "margin"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise InvalidParameter(f"{name} must be finite and >= 0, got {value!r}")

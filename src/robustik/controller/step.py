@@ -34,12 +34,15 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from robustik.controller.bounds import RELAXED_ACCELERATION, step_bounds_into
+from robustik.controller.bounds import RELAXED_ACCELERATION, braking_step, step_bounds_into
 from robustik.controller.foresight import (
     FORESIGHT,
     P_BEST_S,
     P_BEST_SCORE,
+    P_NEAR,
+    P_PHASE,
     PROBE,
+    SLOPE_STEP,
     foresight_work_size,
     null_direction_into,
     probe_step,
@@ -47,14 +50,17 @@ from robustik.controller.foresight import (
 )
 from robustik.controller.lsq import AT_LOWER, AT_UPPER, FIXED, bounded_lsq_into, lsq_work_size
 from robustik.controller.redundancy import (
+    _ROOM,
+    LIMIT_BARRIER,
     NO_OBJECTIVE,
-    null_space_step_into,
     null_work_size,
     objective_gradient_into,
+    project_null_into,
 )
 from robustik.controller.task import (
     NONFINITE_STATE,
     OK,
+    bounded_motion_into,
     budget_and_brake,
     check_command,
     command_motion_into,
@@ -71,9 +77,11 @@ __all__ = [
     "ACCEL_LIMITED",
     "HELD",
     "LIMIT_CLAMPED",
+    "RECOVERING",
     "SETTINGS",
     "SOLVER_FLOOR",
     "SPEED_LIMITED",
+    "STUCK",
     "TASK_BOUNDED",
     "Params",
     "Scratch",
@@ -103,6 +111,11 @@ HELD = 16
 """Nothing finite came out of the solve: the arm held its position."""
 ACCEL_LIMITED = 32
 """A joint's step was held at its acceleration bound."""
+STUCK = 64
+"""The arm has made no progress towards a still command for a while, held at a limit: the
+controller looks for another configuration that reaches it (:meth:`Controller.step`)."""
+RECOVERING = 128
+"""The step moved the arm towards a recovery configuration instead of along the task."""
 
 # Which bound an interval's end came from (int scratch ``which``), by joint and side.
 _BY_SPEED = 1
@@ -123,8 +136,9 @@ S_GAIN = 7  # its gain times dt
 S_MARGIN = 8  # the limit barrier's width [rad or m]
 S_VELOCITY_FILTER = 9  # dt / tau of the command velocity's low-pass filter
 S_RATE = 10  # [Hz] the control rate, 1 / dt
-S_FORESIGHT = 11  # the foresight's score weights gamma, lambda, D (three slots), then its margin
-SETTINGS = 16
+S_FORESIGHT = 11  # foresight: gamma, lambda, D, margin, slope gain * dt, mu, recovery gain * dt
+S_STUCK_STEPS = 18  # cycles without progress, held at a limit, before STUCK (0: never)
+SETTINGS = 20
 """Entries of ``Params.settings``."""
 
 # --- out: what the last cycle did, by slot ------------------------------------------------------
@@ -136,12 +150,16 @@ O_SOLVES = 4
 O_NULL = 5
 O_HERE = 6  # the foresight's score of the current configuration
 O_BEST = 7  # the best point's distance along the self-motion
-OUT = 8
+O_WEIGHTS = 10  # (4,) the probe's weights (scratch)
+OUT = 14
 
 # --- memory: scalars carried from one cycle to the next ----------------------------------------
 M_HAS_COMMAND = 0
 M_LEFT_ERROR = 1
-MEMORY = 4
+M_STUCK = 2  # cycles of the current stuck window (see _stuck_stage)
+M_STUCK_ERROR = 3  # the error at the window's start
+M_RECOVERING = 4  # 1 while the arm moves to a recovery configuration
+MEMORY = 8
 
 
 class State(NamedTuple):
@@ -159,6 +177,9 @@ class State(NamedTuple):
         probe: (n + PROBE,) the foresight's probe: its configuration, then its memory
             (:mod:`robustik.controller.foresight`).
         probe_direction: (n,) the probe's self-motion direction.
+        anchor: (n,) the configuration after the last step that left no error (foresight: while
+            the arm cannot follow the command, its self-motion is pulled back towards it).
+        recovery: (n,) the configuration the arm moves to while recovering (memory M_RECOVERING).
     """
 
     q: FloatArray
@@ -171,6 +192,8 @@ class State(NamedTuple):
     direction: FloatArray
     probe: FloatArray
     probe_direction: FloatArray
+    anchor: FloatArray
+    recovery: FloatArray
 
 
 class Scratch(NamedTuple):
@@ -224,7 +247,7 @@ class Params(NamedTuple):
 
 def state_size(n: int) -> int:
     """Length of the state buffer for n joints."""
-    return 7 * n + 16 + MEMORY + 6 + PROBE
+    return 9 * n + 16 + MEMORY + 6 + PROBE
 
 
 def scratch_size(n: int) -> int:
@@ -239,8 +262,8 @@ def params_size(n: int) -> int:
 
 
 def int_scratch_size(n: int) -> int:
-    """Length of the int64 scratch: the solve's variable states, an index, which bound holds each joint."""
-    return 4 * n
+    """Length of the int64 scratch: the solve's states, an index, which bound holds each joint, zeros."""
+    return 5 * n
 
 
 @nb.njit(cache=True, inline="always")
@@ -264,7 +287,13 @@ def state_views(buffer: FloatArray, n: int) -> State:
     probe = buffer[o : o + n + PROBE]
     o += n + PROBE
     probe_direction = buffer[o : o + n]
-    return State(q, dq, dq_req, command, memory, posture, velocity, direction, probe, probe_direction)
+    o += n
+    anchor = buffer[o : o + n]
+    o += n
+    recovery = buffer[o : o + n]
+    return State(
+        q, dq, dq_req, command, memory, posture, velocity, direction, probe, probe_direction, anchor, recovery
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -368,8 +397,15 @@ def _unbounded_solve(sc: Scratch, pr: Params, wq: FloatArray, damping: float, st
         flags |= SOLVER_FLOOR
     s = pr.settings
     budget = s[S_BUDGET]
-    brake = s[S_BRAKE] if sc.out[O_SPLIT] != 0.0 else 0.0
-    if sc.out[O_SPLIT] != 0.0 and (budget > 0.0 or brake > 0.0):
+    split = sc.out[O_SPLIT] != 0.0
+    brake = s[S_BRAKE] if split else 0.0  # braking acts on an error left from before
+    over = brake > 0.0
+    for i in range(n):
+        if budget > 0.0 and abs(sc.dq_requested[i]) > budget * pr.max_step[i]:
+            over = True
+    if over:
+        if not split:  # the command's motion, bounded, for the budget to leave alone
+            bounded_motion_into(sc.f, sc.fb, s[S_MAX_POS], s[S_MAX_ROT])
         if budget_and_brake(
             sc.e, sc.dx, sc.fb, sc.dq_f, pr.wx, wq, sc.dq_requested, pr.max_step, sc.wdls_work, budget, brake
         ):
@@ -379,20 +415,38 @@ def _unbounded_solve(sc: Scratch, pr: Params, wq: FloatArray, damping: float, st
 
 @nb.njit(cache=True, inline="always")
 def _bounded_solve(
-    sc: Scratch, pr: Params, wq: FloatArray, damping: float, state: IntArray, index: IntArray
+    sc: Scratch,
+    pr: Params,
+    wq: FloatArray,
+    damping: float,
+    state: IntArray,
+    index: IntArray,
+    reference: FloatArray,
 ) -> int:
-    """The weighted cost (17) minimised over the box, into ``sc.z`` and ``sc.dq_requested``; flags."""
+    """The weighted cost (17) minimised over the box, into ``sc.z`` and ``sc.dq_requested``; flags.
+
+    With a reference ``v`` (the previous step's motion along the self-motion, foresight; zeros
+    otherwise) the form (18): ``z = v + z'`` with the least ``z'``, so that a motion along the
+    self-motion continues from one cycle to the next instead of being dropped by the least-norm
+    solution (which would ask the joints for that motion's change within one cycle).
+    """
     n = wq.shape[0]
     for i in range(6):
         w = pr.wx[i]
-        sc.b[i] = w * sc.dx[i]
+        s = sc.dx[i]
         for j in range(n):
             sc.G[i, j] = w * sc.J[i, j] * wq[j]
+            s -= sc.J[i, j] * wq[j] * reference[j]
+        sc.b[i] = w * s
     for j in range(n):
-        sc.zlo[j] = sc.lo[j] / wq[j]
-        sc.zhi[j] = sc.hi[j] / wq[j]
+        sc.zlo[j] = sc.lo[j] / wq[j] - reference[j]
+        sc.zhi[j] = sc.hi[j] / wq[j] - reference[j]
     solves = bounded_lsq_into(sc.G, sc.b, damping, sc.zlo, sc.zhi, sc.z, state, index, sc.lsq_work)
     sc.out[O_SOLVES] = solves
+    for j in range(n):
+        sc.z[j] += reference[j]
+        sc.zlo[j] += reference[j]
+        sc.zhi[j] += reference[j]
     if solves < 0:
         for j in range(n):
             sc.dq_requested[j] = math.nan
@@ -403,55 +457,32 @@ def _bounded_solve(
 
 
 @nb.njit(cache=True, inline="always")
-def _redundancy_stage(
-    frames: FloatArray,
-    Tt: FloatArray,
-    st: State,
-    sc: Scratch,
-    pr: Params,
-    wq: FloatArray,
-    state: IntArray,
-    index: IntArray,
+def _self_motion_stage(
+    st: State, sc: Scratch, pr: Params, wq: FloatArray, every: IntArray, index: IntArray, redundant: bool
 ) -> None:
-    """The secondary objective's step in the null space of the free joints (bounded solve only)."""
-    s = pr.settings
-    kind = int(s[S_OBJECTIVE])
-    sc.out[O_NULL] = 0.0
-    if kind == NO_OBJECTIVE:
-        return
-    n = wq.shape[0]
-    if n <= 6:
-        return
-    if kind == FORESIGHT:
-        _foresight_stage(frames, Tt, st, sc, pr, wq)
-        return
-    objective_gradient_into(kind, st.q, st.posture, pr.lower, pr.upper, s[S_MARGIN], sc.grad)
-    for j in range(n):
-        sc.grad[j] *= wq[j]
-    t = null_space_step_into(
-        sc.G, state, sc.grad, s[S_GAIN], sc.z, sc.zlo, sc.zhi, sc.direction, index, sc.null_work
-    )
-    sc.out[O_NULL] = t
-    if t > 0.0:
-        for j in range(n):
-            sc.dq_requested[j] = wq[j] * sc.z[j]
+    """The self-motion the solve continues, ``sc.dq_f``, and the foresight's direction ``sc.direction``.
 
-
-@nb.njit(cache=True, inline="always")
-def _foresight_stage(
-    frames: FloatArray, Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatArray
-) -> None:
-    """One probe step along the self-motion, and a move towards the best point found (foresight).
-
-    The move goes along the self-motion direction n (which leaves the task unchanged to first
-    order) at ``gain`` times the best point's distance, when that point's score beats the current
-    configuration's by the margin; it is shortened to stay in the box.
+    ``sc.dq_f`` (scaled variables) is the previous step's part in the null space of the task now
+    (zero unless ``redundant``); ``sc.direction`` the unit joint-space self-motion direction, kept
+    continuous from cycle to cycle (foresight only; zero otherwise).
     """
-    n = st.q.shape[0]
-    s = pr.settings
-    # The arm's self-motion in the scaled variables (a joint held back by its weight moves little),
-    # then as a joint-space direction of unit length.
+    n = wq.shape[0]
+    for j in range(n):
+        sc.dq_f[j] = 0.0
+        sc.direction[j] = 0.0
+    if not redundant:
+        return
+    for i in range(6):
+        for j in range(n):
+            sc.G[i, j] = pr.wx[i] * sc.J[i, j] * wq[j]
+    for j in range(n):
+        sc.unit[j] = st.dq[j] / wq[j]
+    project_null_into(sc.G, every, sc.unit, sc.dq_f, index, sc.null_work)
+    if int(pr.settings[S_OBJECTIVE]) != FORESIGHT:
+        return
     if not null_direction_into(sc.J, pr.wx, wq, st.direction, sc.direction, sc.unit, sc.foresight_work):
+        for j in range(n):
+            sc.direction[j] = 0.0
         return
     norm = 0.0
     for j in range(n):
@@ -461,53 +492,217 @@ def _foresight_stage(
     norm = math.sqrt(norm)
     for j in range(n):
         sc.direction[j] /= norm
+
+
+@nb.njit(cache=True, inline="always")
+def _redundancy_stage(
+    frames: FloatArray,
+    Tt: FloatArray,
+    st: State,
+    sc: Scratch,
+    pr: Params,
+    wq: FloatArray,
+    every: IntArray,
+    index: IntArray,
+) -> None:
+    """The secondary objective's step along the self-motion (bounded solve only).
+
+    The objective asks for a motion ``u`` in the null space of the task (gradient objectives: the
+    projected gradient at ``gain``; foresight: a speed along its direction). The solve has already
+    continued the previous step's self-motion ``v`` (``sc.dq_f``); the step adds the change
+    ``u - v``, shortened so that no joint's part of it exceeds the acceleration limit, and then so
+    that the whole step stays in the box.
+    """
+    s = pr.settings
+    kind = int(s[S_OBJECTIVE])
+    sc.out[O_NULL] = 0.0
+    n = wq.shape[0]
+    if kind == NO_OBJECTIVE or n <= 6:
+        return
+    u = sc.grad  # (n,) the wanted self-motion, scaled variables
+    if kind == FORESIGHT:
+        speed = _foresight_stage(frames, Tt, st, sc, pr, wq)
+        for j in range(n):
+            u[j] = speed * sc.direction[j] / wq[j]
+    else:
+        objective_gradient_into(kind, st.q, st.posture, pr.lower, pr.upper, s[S_MARGIN], sc.candidate)
+        for j in range(n):
+            sc.candidate[j] *= -s[S_GAIN] * wq[j]
+        if project_null_into(sc.G, every, sc.candidate, u, index, sc.null_work) <= 6:
+            return
+    change = sc.candidate
+    f = 1.0
+    for j in range(n):
+        change[j] = u[j] - sc.dq_f[j]
+        c = abs(change[j]) * wq[j]
+        if c > pr.max_change[j]:
+            f = min(f, pr.max_change[j] / c)
+    t = 1.0
+    for j in range(n):
+        d = f * change[j]
+        change[j] = d
+        if d > 0.0 and sc.z[j] + d > sc.zhi[j]:
+            t = min(t, max(sc.zhi[j] - sc.z[j], 0.0) / d)
+        elif d < 0.0 and sc.z[j] + d < sc.zlo[j]:
+            t = min(t, max(sc.z[j] - sc.zlo[j], 0.0) / -d)
+    if t < 1.0:
+        t *= _ROOM  # leave the refinement some room
+    speed = 0.0
+    for j in range(n):
+        sc.z[j] = min(max(sc.z[j] + t * change[j], sc.zlo[j]), sc.zhi[j])
+        sc.dq_requested[j] = wq[j] * sc.z[j]
+        speed += (wq[j] * (sc.dq_f[j] + t * change[j])) ** 2
+    sc.out[O_NULL] = math.sqrt(speed) * s[S_RATE]  # the self-motion's speed [rad/s]
+
+
+@nb.njit(cache=True, inline="always")
+def _foresight_stage(
+    frames: FloatArray, Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatArray
+) -> float:
+    """The speed [rad per step] the foresight wants along the self-motion direction ``sc.direction``.
+
+    Down the local slope of the score (``slope_gain``), and, with the probe (``gain`` > 0), towards
+    the best point it found when that point beats the current configuration by the margin; while
+    the last step left an error, back towards the anchor and away from the limits instead.
+    """
+    n = st.q.shape[0]
+    s = pr.settings
+    norm = 0.0
+    for j in range(n):
+        norm += sc.direction[j] * sc.direction[j]
+    if norm == 0.0:
+        return 0.0
     vmax = sc.extra  # (n,) the speed and acceleration limits, from the step bounds
-    amax = sc.candidate
+    amax = sc.grad
     rate = s[S_RATE]
     for j in range(n):
         vmax[j] = pr.max_step[j] * rate
         amax[j] = pr.max_change[j] * rate * rate
     weights = s[S_FORESIGHT : S_FORESIGHT + 3]
     margin = s[S_FORESIGHT + 3]
+    probe_weights = sc.out[O_WEIGHTS : O_WEIGHTS + 4]
+    for i in range(3):
+        probe_weights[i] = weights[i]
+    probe_weights[3] = s[S_FORESIGHT + 5]
     here = score_into(
         st.q, sc.J, st.velocity, pr.wx, pr.lower, pr.upper, vmax, amax, weights, pr.ones, sc.foresight_work,
         False,
     )  # fmt: skip
     A0 = sc.A[:0]
-    probe_step(
-        frames, Tt, st.q, st.direction, st.probe, st.velocity, pr.wx, pr.lower, pr.upper, vmax, amax,
-        weights, pr.ones, sc.T2, sc.J2, A0, sc.e2, st.probe_direction, sc.unit, sc.foresight_work,
-    )  # fmt: skip
     mem = st.probe[n:]
+    far = s[S_GAIN] > 0.0
+    if far:
+        probe_step(
+            frames, Tt, st.q, st.direction, st.probe, st.velocity, pr.wx, pr.lower, pr.upper, vmax, amax,
+            probe_weights, pr.ones, sc.T2, sc.J2, A0, sc.e2, st.probe_direction, sc.unit, sc.foresight_work,
+        )  # fmt: skip
+    # The local slope: one of q +- h n scored per cycle (the other from the cycle before).
+    phase = 0 if mem[P_PHASE] == 0.0 else 1
+    side = 1.0 if phase == 0 else -1.0
+    for j in range(n):
+        sc.candidate[j] = st.q[j] + side * SLOPE_STEP * sc.direction[j]
+    local = 0.0
+    if not _chain(frames, sc.candidate, sc.T2, sc.J2, A0):
+        mem[P_NEAR + phase] = score_into(
+            sc.candidate, sc.J2, st.velocity, pr.wx, pr.lower, pr.upper, vmax, amax, weights, pr.ones,
+            sc.foresight_work, False,
+        )  # fmt: skip
+        plus, minus = mem[P_NEAR], mem[P_NEAR + 1]
+        if math.isfinite(plus) and math.isfinite(minus):
+            local = -(plus - minus) / (2.0 * SLOPE_STEP)  # -dS/ds
+    mem[P_PHASE] = 1.0 - phase
     best = 0 if mem[P_BEST_SCORE] <= mem[P_BEST_SCORE + 1] else 1
     best_score = mem[P_BEST_SCORE + best]
     target = mem[P_BEST_S + best]
     sc.out[O_HERE] = here
-    sc.out[O_BEST] = target
-    steer = best_score < here * (1.0 - margin) - 1e-3 and target != 0.0
-    # The motion along n is continuous: its speed changes from the previous step's by at most what
-    # the acceleration limits allow, towards gain * distance (or towards rest when not steering).
-    previous = 0.0
-    room = math.inf
-    for j in range(n):
-        previous += sc.direction[j] * st.dq[j]
-        if sc.direction[j] != 0.0:
-            room = min(room, pr.max_change[j] / abs(sc.direction[j]))
-    wanted = s[S_GAIN] * target if steer else 0.0
-    speed = previous + min(max(wanted - previous, -room), room)
-    t = 1.0
-    dz = sc.candidate
-    for j in range(n):
-        d = speed * sc.direction[j] / wq[j]
-        dz[j] = d
-        if d > 0.0 and sc.z[j] + d > sc.zhi[j]:
-            t = min(t, max(sc.zhi[j] - sc.z[j], 0.0) / d)
-        elif d < 0.0 and sc.z[j] + d < sc.zlo[j]:
-            t = min(t, max(sc.z[j] - sc.zlo[j], 0.0) / -d)
-    sc.out[O_NULL] = t * speed * s[S_RATE]  # the speed along the self-motion [rad/s]
-    for j in range(n):
-        sc.z[j] = min(max(sc.z[j] + t * dz[j], sc.zlo[j]), sc.zhi[j])
-        sc.dq_requested[j] = wq[j] * sc.z[j]
+    sc.out[O_BEST] = local
+    steer = far and best_score < here * (1.0 - margin) - 1e-3 and target != 0.0
+    # [rad per step along n]: towards the best far point, and down the local slope; while the arm
+    # does not follow the command (an error left from before), back towards the anchor instead.
+    if st.memory[M_LEFT_ERROR] != 0.0:
+        # Towards the anchor, and away from the limits (a barrier of the foresight's width D).
+        barrier = sc.unit
+        objective_gradient_into(LIMIT_BARRIER, st.q, st.posture, pr.lower, pr.upper, weights[2], barrier)
+        offset = 0.0
+        push = 0.0
+        for j in range(n):
+            offset += sc.direction[j] * (st.q[j] - st.anchor[j])
+            push += sc.direction[j] * barrier[j]
+        return -s[S_FORESIGHT + 6] * (offset + weights[2] * weights[2] * push)
+    return (s[S_GAIN] * target if steer else 0.0) + s[S_FORESIGHT + 4] * local
+
+
+_STILL_LINEAR = 0.01  # [m/s] a command slower than this (and than _STILL_ANGULAR) counts as still
+_STILL_ANGULAR = 0.05  # [rad/s]
+_STUCK_POS = 1e-4  # [m] errors below these are not stuck
+_STUCK_ROT = 1e-3  # [rad]
+_STUCK_PROGRESS = 0.9  # an error that falls below this fraction of the window's start is progress
+_ARRIVED = 1e-4  # [rad or m] the recovery is done within this of its configuration
+
+
+@nb.njit(cache=True, inline="always")
+def _still(sc: Scratch, pr: Params) -> bool:
+    """Whether the command's motion over this cycle is slower than the still thresholds."""
+    f = sc.f
+    rate = pr.settings[S_RATE]
+    lin = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) * rate
+    ang = math.sqrt(f[3] * f[3] + f[4] * f[4] + f[5] * f[5]) * rate
+    return lin < _STILL_LINEAR and ang < _STILL_ANGULAR
+
+
+@nb.njit(cache=True, inline="always")
+def _recovery_stage(st: State, sc: Scratch, pr: Params) -> int:
+    """Move each joint towards the recovery configuration within its bounds, braking to arrive; flags.
+
+    Each joint treats the recovery value as a limit to stop at (:func:`braking_step`), so it
+    arrives at rest.
+    """
+    n = st.q.shape[0]
+    for i in range(n):
+        d = st.recovery[i] - st.q[i]
+        step = braking_step(abs(d), pr.max_change[i])
+        step = step if d >= 0.0 else -step
+        sc.dq_requested[i] = min(max(step, sc.lo[i]), sc.hi[i])
+        sc.dq[i] = sc.dq_requested[i]
+    return RECOVERING
+
+
+@nb.njit(cache=True, inline="always")
+def _stuck_stage(st: State, sc: Scratch, pr: Params, flags: int) -> int:
+    """Watch for a still command the arm does not reach, held at a limit without progress; flags.
+
+    Over windows of ``S_STUCK_STEPS`` cycles: when the command is still, the pose error above
+    0.1 mm or 1 mrad, a joint held by its limit and the error at the window's end not below 90 %
+    of its start (slower than an exponential convergence with a time constant of about ten
+    windows), the flag STUCK is raised (once per window). The recovery ends when the arm is at
+    its configuration, or when the command moves.
+    """
+    n = st.q.shape[0]
+    mem = st.memory
+    if mem[M_RECOVERING] != 0.0:
+        arrived = True
+        for i in range(n):
+            if abs(sc.q_next[i] - st.recovery[i]) > _ARRIVED:
+                arrived = False
+        if arrived or not _still(sc, pr):
+            mem[M_RECOVERING] = 0.0
+        return 0
+    steps = pr.settings[S_STUCK_STEPS]
+    e = sc.e
+    pos = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    rot = math.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
+    err = pos + rot
+    watching = steps > 0.0 and (flags & LIMIT_CLAMPED) != 0 and (pos > _STUCK_POS or rot > _STUCK_ROT)
+    if not watching or not _still(sc, pr):
+        mem[M_STUCK] = 0.0
+        return 0
+    if mem[M_STUCK] == 0.0:
+        mem[M_STUCK_ERROR] = err
+    mem[M_STUCK] += 1.0
+    if mem[M_STUCK] < steps:
+        return 0
+    mem[M_STUCK] = 0.0
+    return STUCK if err > _STUCK_PROGRESS * mem[M_STUCK_ERROR] else 0
 
 
 @nb.njit(cache=True, inline="always")
@@ -637,6 +832,9 @@ def _commit_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatA
     # Whether this step left an error for the next to split off, budget and brake: a shortened,
     # scaled, clipped, held or weighted step. Damping alone does not count: inside a singularity
     # region each damped step leaves part of its error, which the next step's e takes up at once.
+    if flags == 0:
+        for i in range(n):
+            st.anchor[i] = st.q[i]
     clean = flags == 0
     for i in range(n):
         if wq[i] != 1.0:
@@ -670,13 +868,14 @@ def control_cycle(
     Returns:
         The step's flags (>= 0), or minus a code of :mod:`robustik.controller.task` (nothing changed).
     """
-    n = iscratch.shape[0] // 4  # the chain's variables (fewer than its joints with mimic joints)
+    n = iscratch.shape[0] // 5  # the chain's variables (fewer than its joints with mimic joints)
     st = state_views(state, n)
     sc = scratch_views(scratch, n)
     pr = params_views(params, n)
     vstate = iscratch[:n]
     index = iscratch[n : 2 * n]
     which = iscratch[2 * n : 4 * n]
+    every = iscratch[4 * n : 5 * n]  # all zeros: every variable FREE (the null space of all joints)
     # 1. command
     code = check_command(Tt)
     if code != OK:
@@ -707,21 +906,26 @@ def control_cycle(
             # 5. bounds
             flags |= _bounds_stage(st, sc, pr, which)
             # 6. solve: the correction budgeted and braked on the unbounded solution first
-            if sc.out[O_SPLIT] != 0.0:
+            if st.memory[M_RECOVERING] != 0.0:
+                flags |= _recovery_stage(st, sc, pr)
+            elif sc.out[O_SPLIT] != 0.0:
                 flags |= _unbounded_solve(sc, pr, wq, damping, st) & ~HELD
-            flags |= _bounded_solve(sc, pr, wq, damping, vstate, index)
-            if not flags & HELD:
-                # 7. redundancy
-                _redundancy_stage(frames, Tt, st, sc, pr, wq, vstate, index)
-                flags |= _held_flags(vstate, which, n)
-            for i in range(n):
-                sc.dq[i] = sc.dq_requested[i]
+            if not flags & RECOVERING:
+                redundant = int(pr.settings[S_OBJECTIVE]) != NO_OBJECTIVE and n > 6
+                _self_motion_stage(st, sc, pr, wq, every, index, redundant)
+                flags |= _bounded_solve(sc, pr, wq, damping, vstate, index, sc.dq_f)
+                if not flags & HELD:
+                    # 7. redundancy
+                    _redundancy_stage(frames, Tt, st, sc, pr, wq, every, index)
+                    flags |= _held_flags(vstate, which, n)
+                for i in range(n):
+                    sc.dq[i] = sc.dq_requested[i]
         else:
             flags |= _unbounded_solve(sc, pr, wq, damping, st)
             flags |= _scale_stage(st, sc, pr)
         sc.out[O_FLAGS] = flags
         # 8. refine: exact steps only (undamped, nothing held, scaled or clipped)
-        held = SPEED_LIMITED | LIMIT_CLAMPED | ACCEL_LIMITED | HELD | SOLVER_FLOOR
+        held = SPEED_LIMITED | LIMIT_CLAMPED | ACCEL_LIMITED | HELD | SOLVER_FLOOR | RECOVERING
         exact = damping == 0.0 and (flags & held) == 0
         if not bounded:
             for i in range(n):
@@ -730,6 +934,8 @@ def control_cycle(
         sc.out[O_REFINED] = _refine_stage(frames, Tt, st, sc, pr, wq) if exact else 0
     # 9. guard
     flags |= _guard_stage(st, sc, pr)
+    if bounded:
+        flags |= _stuck_stage(st, sc, pr, flags)
     sc.out[O_FLAGS] = flags
     # 10. commit
     _commit_stage(Tt, st, sc, pr, wq, flags)

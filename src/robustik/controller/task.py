@@ -96,6 +96,14 @@ def command_motion_into(Tt: FloatArray, command: FloatArray, has_command: bool, 
 
 
 @nb.njit(cache=True, inline="always")
+def bounded_motion_into(f: FloatArray, fb: FloatArray, max_pos: float, max_rot: float) -> bool:
+    """``fb``: the command's motion ``f`` with its position and rotation parts bounded; whether shortened."""
+    for i in range(6):
+        fb[i] = f[i]
+    return _bounded(fb, fb, max_pos, max_rot)
+
+
+@nb.njit(cache=True, inline="always")
 def task_step(
     e: FloatArray,
     f: FloatArray,
@@ -124,9 +132,7 @@ def task_step(
         for i in range(6):
             dx[i] = e[i]
         return False, False
-    for i in range(6):
-        fb[i] = f[i]
-    shortened = _bounded(fb, fb, max_pos, max_rot)
+    shortened = bounded_motion_into(f, fb, max_pos, max_rot)
     for i in range(6):
         dx[i] = e[i] - fb[i]  # r, from the bounded f' (the part of f beyond the bound counts as error)
     if _bounded(dx, dx, max_pos, max_rot):

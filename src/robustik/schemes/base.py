@@ -48,7 +48,7 @@ from robustik.schemes.kernel import (
 )
 from robustik.spatial import FloatArray
 
-__all__ = ["Scheme", "default_task_weights"]
+__all__ = ["CONDITIONING_RATIO", "Scheme", "default_task_weights"]
 
 _F64 = np.dtype(np.float64)
 
@@ -130,6 +130,15 @@ class Scheme(Protocol):
             overwritten by the next update).
         """
         ...
+
+
+CONDITIONING_RATIO = 0.005
+"""The damping of the controller's default schemes starts where the weighted Jacobian's smallest
+singular value falls below this fraction of the robot's typical largest one: a condition number
+above 200. Below it the undamped step amplifies a task step by more than 1 / sigma_0 along the lost
+direction; the damping ``sigma_0^2`` at the singularity keeps that gain below ``1 / (2 sigma_0)``
+everywhere. Tuned on the tuning set of the tracking evaluation (``benchmarks/arms.py``; the figures
+are in ``docs/method.md``)."""
 
 
 def default_task_weights(robot: Robot) -> FloatArray:

@@ -22,14 +22,57 @@ import numpy as np
 import numpy.typing as npt
 
 from robustik.errors import InvalidInput, InvalidParameter
+from robustik.model import Robot
 from robustik.model.kinematics import chain_single
-from robustik.schemes.base import RampedScheme
+from robustik.schemes.base import CONDITIONING_RATIO, RampedScheme, check_positive, default_task_weights
 from robustik.schemes.equations import DISTANCE
 from robustik.schemes.kernel import HEADER, REGIONS, SchemeViews, paper_update_into
 from robustik.schemes.regions import SingularityRegion, call_distance, encode_regions
 from robustik.spatial import FloatArray
 
-__all__ = ["Paper", "paper_update_into"]
+__all__ = ["Paper", "conditioning_edges", "paper_update_into"]
+
+# Configurations sampled (seeded) to relate a region's distance to the smallest singular value.
+_EDGE_SAMPLES = 1024
+_EDGE_SEED = 0
+
+
+def conditioning_edges(
+    robot: Robot, regions: Sequence[SingularityRegion], sigma0: float
+) -> tuple[SingularityRegion, ...]:
+    """The regions with each edge where the weighted Jacobian's smallest singular value reaches sigma0.
+
+    Near a singularity the smallest singular value of ``W_x J`` grows about linearly with the
+    region's distance. Over 1024 seeded configurations within the limits, those inside a region (by
+    its given edge) and nearer to it than to any other (relative to the edges) give the median of
+    ``sigma_min / d``; the new edge is ``sigma0`` over that median. A region with no such sample
+    keeps its edge.
+
+    Args:
+        robot: The robot.
+        regions: Its regions (compiled distances or callables).
+        sigma0: The singular value at which damping is to start (weighted units, > 0).
+
+    Returns:
+        The regions, narrowed (or widened) to the conditioning edges.
+    """
+    from robustik.schemes.regions import region_distances
+
+    rng = np.random.default_rng(_EDGE_SEED)
+    Q = robot.random_q(rng, _EDGE_SAMPLES)
+    wx = default_task_weights(robot)
+    sigma = np.linalg.svd(wx[None, :, None] * robot.jacobian(Q), compute_uv=False)[:, -1]
+    edges = np.array([r.edge for r in regions])
+    d = np.array([region_distances(robot, regions, q) for q in Q])
+    nearest = np.argmin(d / edges, axis=1)
+    out = []
+    for j, region in enumerate(regions):
+        mine = (d[:, j] < edges[j]) & (nearest == j) & (d[:, j] > 0)
+        edge = region.edge
+        if np.any(mine):
+            edge = sigma0 / float(np.median(sigma[mine] / d[mine, j]))
+        out.append(SingularityRegion(region.name, region.distance, edge, region.joints))
+    return tuple(out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,6 +215,41 @@ class Paper(RampedScheme):
         self._set("_A", np.empty((self.robot.n, 6)))
         self._set("_frames", self.robot._frames)
         return tuple(names)
+
+    @classmethod
+    def conditioning(
+        cls,
+        robot: Robot,
+        regions: Sequence[SingularityRegion] | None = None,
+        *,
+        ratio: float = CONDITIONING_RATIO,
+    ) -> Paper:
+        """The controller's default for a robot with singularity regions: damping for conditioning only.
+
+        Each region's edge becomes the distance at which the weighted Jacobian's smallest singular
+        value typically reaches sigma_0 = ``ratio`` times the typical largest one
+        (:func:`conditioning_edges`; the criterion is :data:`~robustik.schemes.base.CONDITIONING_RATIO`):
+        for the Puma 560 the wrist's 10 degrees become 1.5 degrees, the elbow's 0.112 m 12 mm. The
+        damping at a singularity is sigma_0 squared, and no joint is held back by (23)
+        (``weight_min_singular=1``), as for :meth:`SingularValues.conditioning
+        <robustik.schemes.SingularValues.conditioning>`.
+
+        Args:
+            robot: The robot.
+            regions: Its regions; ``None`` for the built-in ones.
+            ratio: sigma_0's fraction of the typical largest singular value, > 0.
+        """
+        from robustik.schemes.singular_values import typical_singular_values
+
+        if regions is None:
+            from robustik.robots.singularities import builtin_regions
+
+            regions = builtin_regions(robot)
+        sigma0 = check_positive(ratio, "ratio") * float(
+            typical_singular_values(robot, default_task_weights(robot))[0]
+        )
+        narrowed = conditioning_edges(robot, regions, sigma0)
+        return cls(robot, narrowed, damping_max=sigma0 * sigma0, weight_min_singular=1.0)
 
     def _fill(self, views: SchemeViews) -> None:
         geometry, table = self._encoded

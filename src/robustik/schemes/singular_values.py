@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from robustik.errors import InvalidInput, InvalidParameter
 from robustik.model import Robot
-from robustik.schemes.base import RampedScheme, check_positive
+from robustik.schemes.base import CONDITIONING_RATIO, RampedScheme, check_positive, default_task_weights
 from robustik.schemes.kernel import (
     P_EDGE,
     P_EXTRA,
@@ -127,6 +127,25 @@ class SingularValues(RampedScheme):
         self._set("edge", edge)
         self._set("component_threshold", t)
         return tuple(f"sigma_{r + 1}" for r in range(min(k, n)))
+
+    @classmethod
+    def conditioning(cls, robot: Robot, *, ratio: float = CONDITIONING_RATIO) -> SingularValues:
+        """The controller's default for robots without built-in regions: damping for conditioning only.
+
+        The edge is ``ratio`` times the typical largest singular value (see
+        :data:`~robustik.schemes.base.CONDITIONING_RATIO` for the criterion), the damping at a
+        singularity the edge squared, and no joint is held back by (23) (``weight_min_singular=1``):
+        with each joint's step bounded by its speed, acceleration and limits, holding a region's
+        joints back only adds lag (measured on the tuning set: ``docs/method.md``).
+
+        Args:
+            robot: The robot.
+            ratio: The edge's fraction of the typical largest singular value, > 0.
+        """
+        edge = check_positive(ratio, "ratio") * float(
+            typical_singular_values(robot, default_task_weights(robot))[0]
+        )
+        return cls(robot, edge=edge, damping_max=edge * edge, weight_min_singular=1.0)
 
     def _work_size(self) -> int:
         return int(singular_values_work_size(self._wx.shape[0], self.robot.n))
