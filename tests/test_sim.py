@@ -45,6 +45,8 @@ from robustik.sim.report import TABLE_COLUMNS, table_rows
 from robustik.spatial import pose_error, so3_exp
 
 ROBOTS = ("puma560", "ur5")
+# The paper's claims are about its method: one solve per cycle, scaled to the speed limits.
+PAPER_METHOD = {"solve": "scaled"}
 ALL_SCHEMES = (Paper, Undamped, Constant, NakamuraHanafusa, Mayorga, ChanLawrence, SingularValues)
 
 
@@ -65,7 +67,7 @@ def _scenario(name: str, scenario: str, quick: bool = False) -> Scenario:
 
 @cache
 def _run(name: str, scenario: str, scheme: type, quick: bool = False) -> tuple[Run, Metrics]:
-    run = run_scenario(_robot(name), scheme, _scenario(name, scenario, quick))
+    run = run_scenario(_robot(name), scheme, _scenario(name, scenario, quick), **PAPER_METHOD)
     return run, compute_metrics(run)
 
 
@@ -242,7 +244,14 @@ def test_wrist_paper_requests_stay_below_the_speed_limits(name):
     # Without the budget and the braking (the correction at the task-step bound) the same scheme asks
     # for several times the limits there: about 2 rad/s / sin(10 degrees) on the wrist rolls.
     unbudgeted = compute_metrics(
-        run_scenario(_robot(name), Paper, run.scenario, correction_budget=None, correction_brake_time=None)
+        run_scenario(
+            _robot(name),
+            Paper,
+            run.scenario,
+            correction_budget=None,
+            correction_brake_time=None,
+            **PAPER_METHOD,
+        )
     )
     assert unbudgeted.speed_ratio_requested > 2.0
 
@@ -262,7 +271,9 @@ def test_braking_smooths_the_end_of_a_correction(name, scenario):
     # largest accelerations of the run (Puma 560 314 and 301 rad/s^2, UR5 610 and 710). Braked:
     # 40 and 102, 69 and 173; the error still returns to zero.
     run, paper = _run(name, scenario, Paper)
-    unbraked = compute_metrics(run_scenario(_robot(name), Paper, run.scenario, correction_brake_time=None))
+    unbraked = compute_metrics(
+        run_scenario(_robot(name), Paper, run.scenario, correction_brake_time=None, **PAPER_METHOD)
+    )
     assert paper.peak_accel_max < 0.5 * unbraked.peak_accel_max
     assert paper.final_pos_error < EXACT_TOL and paper.final_rot_error < EXACT_TOL
     assert paper.reachable_pos_max < unbraked.reachable_pos_max + 0.002  # at most 2 mm more error
@@ -274,7 +285,9 @@ def test_braking_costs_nothing_where_the_damping_fades(name):
     # braked (braking it there let a larger error build up: UR5 1.2 against 0.7 mm, 59 against
     # 14 rad/s^2).
     run, paper = _run(name, "elbow", Paper)
-    unbraked = compute_metrics(run_scenario(_robot(name), Paper, run.scenario, correction_brake_time=None))
+    unbraked = compute_metrics(
+        run_scenario(_robot(name), Paper, run.scenario, correction_brake_time=None, **PAPER_METHOD)
+    )
     assert paper.peak_accel_max <= 1.1 * unbraked.peak_accel_max
     assert paper.reachable_pos_max <= unbraked.reachable_pos_max + 0.0015
 
@@ -286,7 +299,7 @@ def test_slower_limit_ramp_rise_ends_the_chatter_next_to_a_limit():
     # wrist (880 rad/s^2 measured); with the default 0.5 the ramp settles (146).
     run, paper = _run("ur5", "wander", Paper)
     robot = _robot("ur5")
-    literal = compute_metrics(run_scenario(robot, Paper(robot, ramp_rise=1.0), run.scenario))
+    literal = compute_metrics(run_scenario(robot, Paper(robot, ramp_rise=1.0), run.scenario, **PAPER_METHOD))
     assert paper.peak_accel_max < 0.3 * literal.peak_accel_max
     assert paper.limit_violations == 0 and paper.nonfinite == 0
 
@@ -390,7 +403,7 @@ def test_scenarios_build_and_run_for_a_robot_from_urdf():
     assert ws.sigma_min(ws.wrist.q) < 1e-6  # found numerically, without built-in regions
     for scenario in SCENARIOS:
         sc = build_scenario(ws, scenario, quick=True)
-        run = run_scenario(robot, SingularValues, sc)
+        run = run_scenario(robot, SingularValues, sc, **PAPER_METHOD)
         m = compute_metrics(run)
         assert m.limit_violations == 0 and m.nonfinite == 0, scenario
         if scenario == "track":

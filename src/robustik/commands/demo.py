@@ -57,6 +57,14 @@ def add_parser(sub: Any) -> None:
     demo.set_defaults(func=run)
 
 
+PAPER_METHOD: dict[str, Any] = {"solve": "scaled"}
+"""The schemes are compared in the paper's method: one solve per cycle, scaled to the speed limits
+(with the controller's correction budget, braking and refinement; the sensitivity variants take
+those back)."""
+BOUNDED = "Controller (bounded)"
+"""The label of the controller's default: the bounded solve with its conditioning scheme."""
+
+
 def _schemes(robot: Any, builtin: bool) -> tuple[str, list[Any]]:
     from robustik.schemes import (
         ChanLawrence,
@@ -200,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
         f"{len(schemes)} schemes, ours: [bold]{ours}[/bold] -> {out}/"
     )
     ws = Workspace(robot, seed=args.seed, builtin_regions=None if builtin else False)
-    total = len(names) * (2 + len(schemes) + len(variants) + 4) + len(animated) + 1
+    total = len(names) * (3 + len(schemes) + len(variants) + 4) + len(animated) + 1
     slave: Any = None
     physics_note = ""
     physics = []
@@ -222,10 +230,16 @@ def run(args: argparse.Namespace) -> int:
             runs = []
             for scheme in schemes:
                 progress.update(task, description=f"{name}: {type(scheme).__name__}")
-                run_ = run_scenario(robot, scheme, sc)
+                run_ = run_scenario(robot, scheme, sc, **PAPER_METHOD)
                 runs.append(run_)
                 metrics.append(compute_metrics(run_))
                 progress.advance(task)
+            # The controller as it runs by default: the bounded solve with its own scheme.
+            progress.update(task, description=f"{name}: {BOUNDED}")
+            bounded = run_scenario(robot, None, sc, label=BOUNDED)
+            runs.append(bounded)
+            metrics.append(compute_metrics(bounded))
+            progress.advance(task)
             # The same commands into a MuJoCo simulation of the arm (a physics slave): how it tracks.
             progress.update(task, description=f"{name}: physics slave")
             if slave is None and not physics_note:
@@ -234,11 +248,12 @@ def run(args: argparse.Namespace) -> int:
                 from robustik.sim.physics import run_with_physics
 
                 for scheme in schemes:
-                    physics.append(run_with_physics(robot, scheme, sc, slave)[1])
+                    physics.append(run_with_physics(robot, scheme, sc, slave, **PAPER_METHOD)[1])
+                physics.append(run_with_physics(robot, None, sc, slave, label=BOUNDED)[1])
             progress.advance(task)
             for label, scheme, options in variants:
                 progress.update(task, description=f"{name}: {label[:24]}")
-                m = compute_metrics(run_scenario(robot, scheme, sc, **options))
+                m = compute_metrics(run_scenario(robot, scheme, sc, **PAPER_METHOD, **options))
                 variant_metrics.append(dataclasses.replace(m, scheme=label))
                 progress.advance(task)
             fig = ScenarioFigures(sc)

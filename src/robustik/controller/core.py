@@ -556,9 +556,8 @@ class Controller:
         secondary: Literal["q0", "none"] = "q0" if self.robot.n > 6 else "none"  # near q on the self-motion
         best, soonest = None, math.inf
         for attempt in range(_RECOVERY_ATTEMPTS):
-            result = ik(
-                self.robot, target, q0=q, seed=_RECOVERY_ATTEMPTS * self.recoveries + attempt, max_iter=400
-            )
+            seed = _RECOVERY_ATTEMPTS * self.recoveries + attempt
+            result = ik(self.robot, target, q0=q, seed=seed, max_iter=400, secondary=secondary)
             if result.success:
                 candidate = self._nearest_turn(result.q, q)
                 time = float(np.max(np.abs(candidate - q) / self.max_speed))

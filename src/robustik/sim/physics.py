@@ -348,7 +348,7 @@ def tracking(run: Any, robot: Robot, slave: PhysicsSlave) -> Tracking:
 
 
 def run_with_physics(
-    robot: Robot, scheme: Any, scenario: Any, slave: PhysicsSlave, **controller_options: float | None
+    robot: Robot, scheme: Any, scenario: Any, slave: PhysicsSlave, **controller_options: Any
 ) -> tuple[Any, Tracking]:
     """Run ``scenario`` with ``slave`` in the loop; returns the run and its :class:`Tracking`."""
     from robustik.sim.runner import run_scenario

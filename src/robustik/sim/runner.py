@@ -124,7 +124,8 @@ def run_scenario(
     scheme: Scheme | type | None,
     scenario: Scenario,
     slave: Slave | None = None,
-    **controller_options: float | None,
+    label: str | None = None,
+    **controller_options: object,
 ) -> Run:
     """Run a scenario in closed loop and record every step.
 
@@ -135,9 +136,10 @@ def run_scenario(
         scenario: The commands.
         slave: An arm that follows the commands (a physics simulation); its measured positions are
             recorded, and handed to the controller's ``sync`` where the controller has one.
-        **controller_options: Passed on to :class:`~robustik.Controller` (``max_speed``,
-            ``max_linear_speed``, ``max_angular_speed``, ``correction_budget``,
-            ``correction_brake_time``, ``refine``); the rate is the scenario's.
+        label: The run's name in tables (``Run.scheme``); default the scheme's class name.
+        **controller_options: Passed on to :class:`~robustik.Controller` (``solve``,
+            ``max_speed``, ``max_acceleration``, ``max_linear_speed``, ``correction_budget``,
+            ``redundancy``, ...); the rate is the scenario's.
 
     Returns:
         The :class:`Run`.
@@ -201,7 +203,7 @@ def run_scenario(
     removed = np.einsum("tkn,tn->tk", J, np.nan_to_num(dq_req - dq))
     return Run(
         scenario=scenario,
-        scheme=scheme_name(ctrl.scheme),
+        scheme=scheme_name(ctrl.scheme) if label is None else label,
         region_names=tuple(ctrl.scheme.region_names),
         max_speed=np.array(ctrl.max_speed),
         lower=np.array(robot.lower),
