@@ -35,7 +35,7 @@ def test_demo_quick_writes_the_report(tmp_path, capsys, monkeypatch):
     for scenario in ("wrist", "elbow", "unreachable", "limit"):
         assert (tmp_path / f"{scenario}.gif").read_bytes()[:3] == b"GIF"
     data = json.loads((tmp_path / "metrics.json").read_text())
-    assert len(data["runs"]) == 6 * 7
+    assert len(data["runs"]) == 6 * 8  # seven schemes in the paper's method, and the controller's default
     assert {r["scheme"] for r in data["runs"]} == {
         "Paper",
         "Undamped",
@@ -44,12 +44,15 @@ def test_demo_quick_writes_the_report(tmp_path, capsys, monkeypatch):
         "Mayorga",
         "ChanLawrence",
         "SingularValues",
+        "Controller (bounded)",
     }
+    bounded = [r for r in data["runs"] if r["scheme"] == "Controller (bounded)"]
+    assert all(max(r["speed_ratio"], r["speed_ratio_requested"]) <= 1.0 + 1e-9 for r in bounded)
     assert all(r["limit_violations"] == 0 and r["nonfinite"] == 0 for r in data["runs"])
     assert {c["key"] for c in data["claims"]} >= {"exact", "rates", "unreachable", "limit"}
     assert len(data["variants"]) == 6 * 6
     if importlib.util.find_spec("mujoco") is not None:  # the physics slave, beside the ideal one
-        assert len(data["physics"]) == 6 * 7
+        assert len(data["physics"]) == 6 * 8
         assert all(0 < t["lag"] < 0.2 and t["pos_max"] > 0 for t in data["physics"])
         assert "stand-in" in data["meta"]["physics slave"]
         assert "Physics slave" in (tmp_path / "report.html").read_text()
@@ -74,7 +77,7 @@ def test_demo_one_scenario_for_a_robot_from_urdf(tmp_path, capsys):
     assert not list(tmp_path.glob("*.gif"))
     if importlib.util.find_spec("mujoco") is not None:
         assert "model: ur5_robot.urdf" in data["meta"]["physics slave"]
-        assert [t["scenario"] for t in data["physics"]] == ["track"] * 6
+        assert [t["scenario"] for t in data["physics"]] == ["track"] * 7
 
 
 def test_demo_without_matplotlib_says_what_to_install(tmp_path, capsys, monkeypatch):

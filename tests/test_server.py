@@ -348,7 +348,8 @@ def test_one_kilohertz_for_two_seconds_loses_nothing():
     assert not any(r.rejected for r in replies)
     assert counters["accepted"] == n and counters["sequence_gaps"] == 0 and len(steps) == n
     assert counters["received"] == n + 2  # the hello and the bye
-    assert all(r.region in (0, 1, 2) and r.distance > 1.0 and r.damping == 0.0 for r in replies)
+    regions = len(ctrl.scheme.region_names)
+    assert all(0 <= r.region < regions and r.distance > 1.0 and r.damping == 0.0 for r in replies)
     # Away from singularities and limits the arm tracks the slow path exactly (refined steps).
     np.testing.assert_allclose(ROBOT.fk(replies[-1].q), targets[-1], atol=1e-9)
     assert len(rtts) == n and min(rtts) > 0
@@ -378,7 +379,7 @@ def test_watchdog_holds_and_resumes_without_a_jump():
             far = _moved(T0, 0.2)
             far[:3, 3] += (-0.05, 0.0, 0.0)
             far[:3, :3] = so3_exp(np.array([0.15, 0.0, 0.0])) @ far[:3, :3]
-            resumed, _ = _paced(client, np.stack([far] * 200), 1000.0)
+            resumed, _ = _paced(client, np.stack([far] * 500), 1000.0)
         counters = server.counters
     assert resumed[0].holding and not any(r.holding for r in resumed[1:])
     q = np.stack([replies[-1].q] + [r.q for r in resumed])

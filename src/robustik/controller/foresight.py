@@ -47,6 +47,7 @@ __all__ = [
     "foresight_work_size",
     "null_direction_into",
     "probe_step",
+    "project_factored",
     "score_into",
 ]
 
@@ -103,7 +104,7 @@ def _factor_rows(J: FloatArray, wx: FloatArray, wq: FloatArray, work: FloatArray
 
 
 @nb.njit(cache=True, inline="always")
-def _project(k: int, n: int, work: FloatArray, v: FloatArray, out: FloatArray) -> float:
+def project_factored(k: int, n: int, work: FloatArray, v: FloatArray, out: FloatArray) -> float:
     """``out = v - Gw^T (Gw Gw^T)^-1 Gw v`` with the factor of :func:`_factor_rows`; its norm."""
     Gw = work[: k * n].reshape((k, n))
     C = work[k * n + k * k : k * n + 2 * k * k]
@@ -146,21 +147,21 @@ def null_direction_into(
     """
     k, n = J.shape
     _factor_rows(J, wx, wq, work)
-    norm = _project(k, n, work, previous, out)
+    norm = project_factored(k, n, work, previous, out)
     if not norm > 0.5:  # the previous direction is lost: start from the best unit vector
         best = 0.0
         pick = -1
         for j in range(n):
             for c in range(n):
                 unit[c] = 1.0 if c == j else 0.0
-            m = _project(k, n, work, unit, out)
+            m = project_factored(k, n, work, unit, out)
             if m > best:
                 best, pick = m, j
         if pick < 0 or not best > 1e-6:
             return False
         for c in range(n):
             unit[c] = 1.0 if c == pick else 0.0
-        norm = _project(k, n, work, unit, out)
+        norm = project_factored(k, n, work, unit, out)
     scale = 1.0 / norm
     for j in range(n):
         out[j] *= scale

@@ -46,6 +46,7 @@ from robustik.controller.foresight import (
     foresight_work_size,
     null_direction_into,
     probe_step,
+    project_factored,
     score_into,
 )
 from robustik.controller.lsq import AT_LOWER, AT_UPPER, FIXED, bounded_lsq_into, lsq_work_size
@@ -472,15 +473,20 @@ def _self_motion_stage(
         sc.direction[j] = 0.0
     if not redundant:
         return
-    for i in range(6):
+    if int(pr.settings[S_OBJECTIVE]) != FORESIGHT:
+        for i in range(6):
+            for j in range(n):
+                sc.G[i, j] = pr.wx[i] * sc.J[i, j] * wq[j]
         for j in range(n):
-            sc.G[i, j] = pr.wx[i] * sc.J[i, j] * wq[j]
+            sc.unit[j] = st.dq[j] / wq[j]
+        project_null_into(sc.G, every, sc.unit, sc.dq_f, index, sc.null_work)
+        return
+    # Foresight: the direction and the previous step's part along the null space, on one factor.
+    found = null_direction_into(sc.J, pr.wx, wq, st.direction, sc.direction, sc.unit, sc.foresight_work)
     for j in range(n):
         sc.unit[j] = st.dq[j] / wq[j]
-    project_null_into(sc.G, every, sc.unit, sc.dq_f, index, sc.null_work)
-    if int(pr.settings[S_OBJECTIVE]) != FORESIGHT:
-        return
-    if not null_direction_into(sc.J, pr.wx, wq, st.direction, sc.direction, sc.unit, sc.foresight_work):
+    project_factored(6, n, sc.foresight_work, sc.unit, sc.dq_f)
+    if not found:
         for j in range(n):
             sc.direction[j] = 0.0
         return
@@ -584,13 +590,15 @@ def _foresight_stage(
     for i in range(3):
         probe_weights[i] = weights[i]
     probe_weights[3] = s[S_FORESIGHT + 5]
-    here = score_into(
-        st.q, sc.J, st.velocity, pr.wx, pr.lower, pr.upper, vmax, amax, weights, pr.ones, sc.foresight_work,
-        False,
-    )  # fmt: skip
     A0 = sc.A[:0]
     mem = st.probe[n:]
     far = s[S_GAIN] > 0.0
+    here = math.nan  # the current configuration's score: the probe's steering needs it
+    if far:
+        here = score_into(
+            st.q, sc.J, st.velocity, pr.wx, pr.lower, pr.upper, vmax, amax, weights, pr.ones,
+            sc.foresight_work, False,
+        )  # fmt: skip
     if far:
         probe_step(
             frames, Tt, st.q, st.direction, st.probe, st.velocity, pr.wx, pr.lower, pr.upper, vmax, amax,

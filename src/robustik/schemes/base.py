@@ -559,7 +559,7 @@ class RampedScheme(SchemeBase):
         rs[:, SINGULAR_RAMP] = 1.0
         rs[:, PREVIOUS] = np.nan
         rs[:, WEIGHTS:] = 1.0
-        views.params[[P_DAMPING, P_CONDITIONING]] = 0.0
+        views.params[[P_DAMPING, P_CONDITIONING, P_MEMORY]] = 0.0
 
     @property
     def distances(self) -> FloatArray:

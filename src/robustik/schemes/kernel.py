@@ -198,7 +198,7 @@ _NEGLIGIBLE = 1e-34
 
 
 @nb.njit(cache=True, inline="always")
-def jacobi_svd_into(G: FloatArray, V: FloatArray, s: FloatArray) -> int:
+def jacobi_svd_into(G: FloatArray, V: FloatArray, s: FloatArray, warm: bool = False) -> int:
     """Singular values and right singular vectors of G (k, n) by one-sided Jacobi; no allocation.
 
     Plane rotations applied on the right make the columns of ``G V`` mutually orthogonal (Hestenes'
@@ -206,20 +206,35 @@ def jacobi_svd_into(G: FloatArray, V: FloatArray, s: FloatArray) -> int:
     method is accurate to a small multiple of the unit roundoff relative to each singular value, small
     ones included, which is what a distance from a singularity needs.
 
+    With ``warm`` the rotations start from the orthogonal V given (the previous control cycle's,
+    for a Jacobian that has changed little): G is first replaced by ``G V``, and one or two sweeps
+    then suffice instead of five to eight from the identity.
+
     Args:
         G: (k, n) matrix, overwritten by ``G V`` (columns ``sigma_j u_j``).
-        V: (n, n) receives the right singular vectors as columns.
+        V: (n, n) receives the right singular vectors as columns (with ``warm``: read first).
         s: (n,) receives the column norms ``sigma_j``, unsorted (n - k of them are 0 when n > k).
+        warm: Whether to start from the V given.
 
     Returns:
         The number of sweeps (``_MAX_SWEEPS + 1`` if it did not converge, which does not happen for
         finite input).
     """
     k, n = G.shape
-    for i in range(n):
-        for j in range(n):
-            V[i, j] = 0.0
-        V[i, i] = 1.0
+    if warm:
+        for i in range(k):
+            for j in range(n):
+                acc = 0.0
+                for p in range(n):
+                    acc += G[i, p] * V[p, j]
+                s[j] = acc
+            for j in range(n):
+                G[i, j] = s[j]
+    else:
+        for i in range(n):
+            for j in range(n):
+                V[i, j] = 0.0
+            V[i, i] = 1.0
     # A column whose squared norm is below this is zero to working precision: leave it alone (else
     # the rotations of an exact null column chase denormals).
     frob2 = 0.0
@@ -322,7 +337,9 @@ def singular_values_update_into(
             if not math.isfinite(x):
                 return math.nan
             G[i, j] = x
-    jacobi_svd_into(G, V, s)
+    warm = params[P_MEMORY] != 0.0  # V holds the previous update's vectors
+    jacobi_svd_into(G, V, s, warm)
+    params[P_MEMORY] = 1.0
     # Region r takes the r-th largest singular value; a used column is marked with -1.
     for r in range(region_state.shape[0]):
         best = 0
