@@ -1,14 +1,14 @@
-"""The time of one controller step: ours (Paper scheme + safety), plain numpy, and a Pinocchio-based step.
+"""The time of one controller step: ours beside pink, plain numpy, and a Pinocchio-based step, in one run.
 
-For Puma 560 and Panda (built-in models), over a smooth master motion that wanders near the workspace
-(seeded). Each step is timed with ``perf_counter_ns``; p50, p99 and max are printed.
+On URDF arms of example-robot-data (``benchmarks/arms.py``) and the built-in Puma 560, over an exact
+path of the tracking evaluation (seeded). Each step is timed with ``perf_counter_ns``; p50, p99 and
+max are printed, and each peer's median as a multiple of ours.
 
-- ours: :class:`robustik.Controller` with the :class:`~robustik.schemes.Paper` scheme (the three
-  built-in singularity regions and the joint-limit ramps for Puma 560; the ramps alone for Panda,
-  which has no hand-derived regions: its wrist with axes 5 and 7 parallel is not a singularity of
-  the 7-joint arm), the bounded task step, the speed and joint-limit guard, and exact refinement:
-  the whole step as the library runs it. Also with :class:`~robustik.schemes.SingularValues` (the
-  default for robots without regions, run through the scheme's Python ``update``).
+- ours (default): :class:`robustik.Controller` as a user builds it, ``Controller(robot)``: the whole
+  bounded step (the conditioning scheme, the bounds, the bounded solve, the redundancy objective of a
+  7-joint arm, refinement, the guard), one compiled call.
+- ours (paper, literal): :meth:`robustik.Controller.literal`, the paper's method as printed.
+- pink (+ posture): the tracking evaluation's pink adapter (a QP per step, daqp).
 - numpy: the same kind of step written plainly: FK as a product of 4x4 link transforms, the
   Jacobian from the frames with ``np.cross``, the pose error through a log map, constant damping,
   ``np.linalg.solve`` and clipping (no singularity distances, no ramps: cheaper than ours).
@@ -23,14 +23,18 @@ from __future__ import annotations
 
 import argparse
 import platform
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import arms as arm_sets
 import robustik
-from robustik import Controller, Robot, robots
-from robustik.schemes import Paper, SingularValues
+from robustik import Controller, Robot
 from robustik.spatial import so3_exp, so3_log
 
 
@@ -145,47 +149,62 @@ def pinocchio_step_factory(
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=100_000)
-    parser.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz] of the master motion")
+    parser.add_argument("--peer-steps", type=int, default=3_000, help="steps of the slower peers")
+    parser.add_argument("--arms", default="ur10,panda_urdf,xarm7,puma560", help="arms of benchmarks/arms.py")
     args = parser.parse_args()
 
     import numba
 
+    from robustik.commands.bench import cpu_name
+    from robustik.sim.tracking import exact_paths
+
     print(
         f"robustik {robustik.__version__}, numpy {np.__version__}, numba {numba.__version__}; "
-        f"Python {platform.python_version()} on {platform.machine()} ({platform.processor() or 'cpu'})"
+        f"Python {platform.python_version()} on {cpu_name()}"
     )
-    cases = {
-        "puma560": (robots.puma560(), np.radians([10, 30, -60, 10, 45, 10]), None),
-        "panda": (robots.panda(), np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]), ()),
-    }
-    print(f"{args.steps} steps per case, µs per step: p50 / p99 / max")
-    for name, (robot, q0, regions) in cases.items():
-        targets = master_motion(robot, q0, args.steps, args.rate)
-        scheme = Paper(robot) if regions is None else Paper(robot, regions)
-        ctrl = Controller(robot, scheme=scheme, rate_hz=args.rate)
+    print(
+        f"{args.steps} steps per case for robustik ({args.peer_steps} for the peers), µs per step: p50 / p99 / max"
+    )
+    for name in args.arms.split(","):
+        arm = arm_sets.load(name)
+        robot = arm.robot()
+        rate = 300.0
+        seconds = args.steps / rate
+        targets = np.concatenate([c.targets for c in exact_paths(robot, 1, seconds=seconds, rate_hz=rate)])
+        q0 = exact_paths(robot, 1, seconds=seconds, rate_hz=rate)[0].q0
+        few = targets[: args.peer_steps]
+        results: dict[str, tuple[float, float, float]] = {}
+        ctrl = Controller(robot, rate_hz=rate)
         ctrl.reset(q0)
         for T in targets[:100]:
             ctrl.step(T)  # compile and warm up
         ctrl.reset(q0)
         ours = percentiles(time_steps(ctrl.step, targets))
-        results = {"ours (Paper + safety)": ours}
-        sv = Controller(robot, scheme=SingularValues(robot), rate_hz=args.rate)
-        sv.reset(q0)
-        few = targets[: max(1000, args.steps // 10)]
-        sv.step(targets[0])
-        results["ours (SingularValues)"] = percentiles(time_steps(sv.step, few))
-        numpy_step = numpy_step_factory(robot, q0, 1 / args.rate)
+        results["ours (default)"] = ours
+        literal = Controller.literal(robot, rate_hz=rate)
+        literal.reset(q0)
+        literal.step(targets[0])
+        literal.reset(q0)
+        results["ours (paper, literal)"] = percentiles(time_steps(literal.step, few))
+        if arm.urdf is not None:
+            try:
+                from peers.pink_peer import PinkTracker
+
+                pink = PinkTracker(arm.path(), robot, arm.base, arm.tip, rate, True)
+                pink.reset(q0)
+                results["pink (+ posture)"] = percentiles(time_steps(pink.step, few))
+            except ImportError:
+                print("  (pink not installed: pip install 'robustik[bench]')")
+        numpy_step = numpy_step_factory(robot, q0, 1 / rate)
         results["numpy, plain"] = percentiles(time_steps(numpy_step, few))
-        pin_step = pinocchio_step_factory(robot, q0, 1 / args.rate)
+        pin_step = pinocchio_step_factory(robot, q0, 1 / rate)
         if pin_step is not None:
             pin_step(targets[0])
             results["Pinocchio FK/J + numpy"] = percentiles(time_steps(pin_step, few))
-        else:
-            print("  (Pinocchio not installed: pip install 'robustik[bench]')")
-        print(f"{name} ({robot.n} joints):")
+        print(f"{name} ({robot.n} joints, scheme {type(ctrl.scheme).__name__}):")
         for label, (p50, p99, mx) in results.items():
             print(f"  {label:26} {p50:8.2f} {p99:8.2f} {mx:9.1f}   x{p50 / ours[0]:5.1f} of ours (p50)")
-    print("Goals (6 joints): ours p50 <= 5 µs, p99 <= 20 µs, >= 2x faster than the Pinocchio-based step.")
+    print("Goals (6-7 joint URDF arms): ours p50 <= 5 µs, p99 <= 10 µs, >= 40x pink's median.")
 
 
 if __name__ == "__main__":

@@ -226,14 +226,10 @@ def score_into(
         v_eff = min(max_speed[j], math.sqrt(2.0 * max_accel[j] * max(towards, 0.0)))
         if qd != 0.0:
             need = max(need, abs(qd) / v_eff if v_eff > 0.0 else math.inf)
-        # rho_j^2 = Gw_j^T (Gw Gw^T)^-1 Gw_j: the squared norm of row j of the pseudoinverse.
+        # rho_j = |(Gw Gw^T)^-1 Gw_j|: the norm of row j of the pseudoinverse Gw^T (Gw Gw^T)^-1.
         for i in range(k):
             col[i] = Gw[i, j]
-        for i in range(k):
-            s = col[i]
-            for p in range(i):
-                s -= C[i * k + p] * col[p]
-            col[i] = s / C[i * k + i]
+        substitute(C, k, col)
         rho2 = 0.0
         for i in range(k):
             rho2 += col[i] * col[i]

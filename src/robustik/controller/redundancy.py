@@ -323,7 +323,7 @@ class Foresight:
     slope_gain: float = 0.3
     distance_cost: float = 0.0
     recovery_gain: float = 5.0
-    turn_weight: float = 0.25
+    turn_weight: float = 0.01
     limit_weight: float = 1.0
     limit_width: float = 0.3
     margin: float = 0.05  # type: ignore[misc]
