@@ -163,7 +163,8 @@ def main() -> None:
         f"Python {platform.python_version()} on {cpu_name()}"
     )
     print(
-        f"{args.steps} steps per case for robustik ({args.peer_steps} for the peers), µs per step: p50 / p99 / max"
+        f"{args.steps} steps per case for robustik ({args.peer_steps} for the peers), "
+        "µs per step: p50 / p99 / max"
     )
     for name in args.arms.split(","):
         arm = arm_sets.load(name)
