@@ -700,6 +700,31 @@ def test_jacobi_svd_matches_numpy(shape, rng):
         np.testing.assert_allclose(G, A @ V, atol=1e-13)
 
 
+def test_jacobi_svd_warm_started_along_a_path_matches_numpy(rng):
+    """The control cycle's SVD (warm start, early stop, floor) tracks numpy's singular values."""
+    from robustik.schemes.kernel import _FLOOR, _SETTLED
+    from robustik.schemes.singular_values import jacobi_svd_into
+
+    for n in (6, 7):
+        A0, A1 = rng.normal(size=(6, n)), rng.normal(size=(6, n))
+        U, s0, Vt = np.linalg.svd(A0, full_matrices=False)
+        V, out, sweeps = np.eye(n), np.empty(n), []
+        for i, t in enumerate(np.linspace(0.0, 1.0, 400)):
+            # a smooth path whose smallest singular value passes 1e-9 of the largest half way
+            s = s0.copy()
+            s[-1] = s0[-1] * (abs(t - 0.5) + 1e-9)
+            A = (U * s) @ Vt + 0.3 * math.sin(3.0 * t) * A1 * (1.0 - 4.0 * (t - 0.5) ** 2)
+            ref = np.linalg.svd(A, compute_uv=False)
+            floor = _FLOOR * 0.005 * ref[0]
+            G = A.copy()
+            sweeps.append(jacobi_svd_into(G, V, out, i > 0, floor, _SETTLED))
+            mine = np.sort(out)[::-1][:6]
+            np.testing.assert_allclose(mine, ref, rtol=1e-5, atol=2.0 * floor)
+            np.testing.assert_allclose(V.T @ V, np.eye(n), atol=1e-12)
+            np.testing.assert_allclose(G, A @ V, atol=1e-12)
+        assert np.mean(sweeps) < 2.5  # the warm start: a sweep or two a cycle, not five to eight
+
+
 # --- the classic schemes of section 6.2 -----------------------------------------------------------
 
 

@@ -850,7 +850,10 @@ def _commit_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatA
     st.memory[M_LEFT_ERROR] = 0.0 if clean else 1.0
 
 
-@nb.njit(cache=True)
+# Without the reference counting of numba's runtime (``_nrt=False``): the step allocates nothing,
+# and the counts that each view and call would otherwise take and drop cost more than the whole
+# computation (UR10, one cycle in a compiled loop: 2.4 us with them, 0.37 us without).
+@nb.njit(cache=True, _nrt=False)
 def control_cycle(
     frames: FloatArray,
     Tt: FloatArray,

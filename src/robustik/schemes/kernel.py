@@ -193,18 +193,39 @@ def paper_update_into(
 # the sweeps stop after this many (a 6 x 7 matrix needs 5 to 8).
 _ORTHOGONAL = 1e-15
 _MAX_SWEEPS = 40
+# The control cycle's SVD stops after a sweep in which no pair's relative inner product (the cosine
+# of its columns) was above this: the cyclic method converges quadratically, so the pairs it leaves are at about its square
+# (1e-4), and the singular values are within about 1e-8 of themselves of their limits (1e-4 when two
+# are close; along a random walk of 6 x 6 and 6 x 7 Jacobians at most 1.5e-6 against numpy): ample for
+# a damping schedule, and the next cycle starts from these vectors and goes on converging. With a warm
+# start a control cycle then takes one sweep, rarely two, instead of three or four.
+_SETTLED = 1e-2
+# Columns below this, relative to ||G||_F^2 (singular values under 1e-10 of ||G||: rounding noise,
+# whose cosines stay at random), or below the caller's ``floor``, or among the n - k shortest when
+# n > k (the null space's, such as the seventh column of a 6 x 7 Jacobian), are rotated but do not
+# hold the sweeps up.
+_TINY = 1e-20
 # Relative to ||G||_F^2, the squared norm of a column that is zero to working precision (eps^2 / 100).
 _NEGLIGIBLE = 1e-34
 
 
 @nb.njit(cache=True, inline="always")
-def jacobi_svd_into(G: FloatArray, V: FloatArray, s: FloatArray, warm: bool = False) -> int:
+def jacobi_svd_into(
+    G: FloatArray,
+    V: FloatArray,
+    s: FloatArray,
+    warm: bool = False,
+    floor: float = 0.0,
+    settled: float = 0.0,
+) -> int:
     """Singular values and right singular vectors of G (k, n) by one-sided Jacobi; no allocation.
 
     Plane rotations applied on the right make the columns of ``G V`` mutually orthogonal (Hestenes'
     method); their norms are then the singular values and V holds the right singular vectors. The
     method is accurate to a small multiple of the unit roundoff relative to each singular value, small
-    ones included, which is what a distance from a singularity needs.
+    ones included, which is what a distance from a singularity needs; with ``settled`` > 0 the sweeps
+    stop earlier (see ``_SETTLED``), and below ``floor`` a singular value is accurate to about
+    ``floor`` only.
 
     With ``warm`` the rotations start from the orthogonal V given (the previous control cycle's,
     for a Jacobian that has changed little): G is first replaced by ``G V``, and one or two sweeps
@@ -215,6 +236,9 @@ def jacobi_svd_into(G: FloatArray, V: FloatArray, s: FloatArray, warm: bool = Fa
         V: (n, n) receives the right singular vectors as columns (with ``warm``: read first).
         s: (n,) receives the column norms ``sigma_j``, unsorted (n - k of them are 0 when n > k).
         warm: Whether to start from the V given.
+        floor: Singular values below this need not converge (relatively) for the sweeps to stop.
+        settled: The sweeps stop after one whose largest cosine between two columns (of those that
+            count) was at most this; 0: after one that rotated none of them.
 
     Returns:
         The number of sweeps (``_MAX_SWEEPS + 1`` if it did not converge, which does not happen for
@@ -242,10 +266,23 @@ def jacobi_svd_into(G: FloatArray, V: FloatArray, s: FloatArray, warm: bool = Fa
         for j in range(n):
             frob2 += G[i, j] * G[i, j]
     negligible = _NEGLIGIBLE * frob2
+    small = max(_TINY * frob2, floor * floor)
     sweeps = 0
     while sweeps <= _MAX_SWEEPS:
         sweeps += 1
-        rotated = False
+        largest = 0.0  # the largest relative inner product of the sweep
+        # The n - k shortest columns (n > k) tend to the null space: their cosines say nothing.
+        for j in range(n):
+            a = 0.0
+            for i in range(k):
+                a += G[i, j] * G[i, j]
+            s[j] = a
+        for m in range(n - k):
+            shortest = -1
+            for j in range(n):
+                if s[j] >= 0.0 and (shortest < 0 or s[j] < s[shortest]):
+                    shortest = j
+            s[shortest] = -1.0
         for p in range(n - 1):
             for r in range(p + 1, n):
                 a = 0.0
@@ -255,9 +292,13 @@ def jacobi_svd_into(G: FloatArray, V: FloatArray, s: FloatArray, warm: bool = Fa
                     a += G[i, p] * G[i, p]
                     b += G[i, r] * G[i, r]
                     g += G[i, p] * G[i, r]
-                if a <= negligible or b <= negligible or abs(g) <= _ORTHOGONAL * math.sqrt(a) * math.sqrt(b):
+                if a <= negligible or b <= negligible:
                     continue
-                rotated = True
+                ratio = abs(g) / (math.sqrt(a) * math.sqrt(b))
+                if ratio <= _ORTHOGONAL:
+                    continue
+                if a > small and b > small and s[p] >= 0.0 and s[r] >= 0.0:
+                    largest = max(largest, ratio)
                 zeta = (b - a) / (2.0 * g)
                 t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.hypot(1.0, zeta))
                 c = 1.0 / math.sqrt(1.0 + t * t)
@@ -272,7 +313,7 @@ def jacobi_svd_into(G: FloatArray, V: FloatArray, s: FloatArray, warm: bool = Fa
                     y = V[i, r]
                     V[i, p] = c * x - sn * y
                     V[i, r] = sn * x + c * y
-        if not rotated:
+        if largest <= settled:
             break
     for j in range(n):
         a = 0.0
@@ -280,6 +321,11 @@ def jacobi_svd_into(G: FloatArray, V: FloatArray, s: FloatArray, warm: bool = Fa
             a += G[i, j] * G[i, j]
         s[j] = math.sqrt(a)
     return sweeps
+
+
+# Below this fraction of the edge a singular value needs no relative accuracy: the damping of (22) is
+# then within 2e-3 alpha_0 of its value at 0.
+_FLOOR = 1e-3
 
 
 @nb.njit(cache=True)
@@ -338,7 +384,7 @@ def singular_values_update_into(
                 return math.nan
             G[i, j] = x
     warm = params[P_MEMORY] != 0.0  # V holds the previous update's vectors
-    jacobi_svd_into(G, V, s, warm)
+    jacobi_svd_into(G, V, s, warm, _FLOOR * edge, _SETTLED if warm else 0.0)  # a cold start converges
     params[P_MEMORY] = 1.0
     # Region r takes the r-th largest singular value; a used column is marked with -1.
     for r in range(region_state.shape[0]):
