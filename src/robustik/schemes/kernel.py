@@ -194,11 +194,12 @@ def paper_update_into(
 _ORTHOGONAL = 1e-15
 _MAX_SWEEPS = 40
 # The control cycle's SVD stops after a sweep in which no pair's relative inner product (the cosine
-# of its columns) was above this: the cyclic method converges quadratically, so the pairs it leaves are at about its square
-# (1e-4), and the singular values are within about 1e-8 of themselves of their limits (1e-4 when two
-# are close; along a random walk of 6 x 6 and 6 x 7 Jacobians at most 1.5e-6 against numpy): ample for
-# a damping schedule, and the next cycle starts from these vectors and goes on converging. With a warm
-# start a control cycle then takes one sweep, rarely two, instead of three or four.
+# of its columns) was above this: the cyclic method converges quadratically, so the pairs it leaves
+# are at about its square (1e-4), and the singular values are within about 1e-8 of themselves of
+# their limits (1e-4 when two are close; along a random walk of 6 x 6 and 6 x 7 Jacobians at most
+# 1.5e-6 against numpy): ample for a damping schedule, and the next cycle starts from these vectors
+# and goes on converging. With a warm start a control cycle then takes one sweep, rarely two,
+# instead of three or four.
 _SETTLED = 1e-2
 # Columns below this, relative to ||G||_F^2 (singular values under 1e-10 of ||G||: rounding noise,
 # whose cosines stay at random), or below the caller's ``floor``, or among the n - k shortest when
@@ -277,7 +278,7 @@ def jacobi_svd_into(
             for i in range(k):
                 a += G[i, j] * G[i, j]
             s[j] = a
-        for m in range(n - k):
+        for _ in range(n - k):
             shortest = -1
             for j in range(n):
                 if s[j] >= 0.0 and (shortest < 0 or s[j] < s[shortest]):
