@@ -11,11 +11,17 @@ from pathlib import Path
 import pytest
 
 from robustik import cli
-from robustik.commands.bench import SOLVERS, robot_urdf
+from robustik.commands import bench
 from robustik.errors import ModelError
 from robustik.robots.external import example_robot_data_urdf
 
-SCRIPT = Path(__file__).parent.parent / "benchmarks" / "bench_ik.py"
+BENCHMARKS = Path(__file__).parent.parent / "benchmarks"
+SCRIPT = BENCHMARKS / "bench_ik.py"
+sys.path.insert(0, str(BENCHMARKS))
+
+from bench_ik import SOLVERS, _judge, load_robots  # noqa: E402
+from peers.ik_base import robot_urdf  # noqa: E402
+
 MODULES = {
     "tracik": "trac_ik",
     "rtb": "roboticstoolbox",
@@ -83,6 +89,27 @@ def test_bench_subcommand(tmp_path: Path, capsys) -> None:
     assert cli.main(["bench", "ik", "--targets", "0", "--out-dir", str(tmp_path)]) == 2
 
 
+def test_bench_names_the_extra_when_peers_are_missing(tmp_path: Path, capsys, monkeypatch) -> None:
+    monkeypatch.setattr(bench, "PEER_MODULES", ("no_such_peer_module",))
+    argv = ["bench", "ik", "--targets", "1", "--robots", "puma560", "--solvers", "robustik"]
+    assert cli.main([*argv, "--out-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "no_such_peer_module" in out and "robustik[bench]" in out
+
+
+def test_bench_outside_a_source_checkout_says_how_to_get_one(capsys, monkeypatch) -> None:
+    monkeypatch.setattr(bench, "benchmarks_folder", lambda: None)
+    assert cli.main(["bench", "ik", "--quick"]) == 2
+    err = capsys.readouterr().err
+    assert "source checkout" in err and ".[bench]" in err
+
+
+def test_unknown_arguments_of_other_commands_are_refused(capsys) -> None:
+    with pytest.raises(SystemExit):
+        cli.main(["info", "puma560", "--no-such-option"])
+    assert "unrecognized arguments" in capsys.readouterr().err
+
+
 def test_urdf_export_round_trips(tmp_path: Path) -> None:
     import numpy as np
 
@@ -101,13 +128,13 @@ def test_tracik_adapter_sets_the_panda_limits_it_misreads(tmp_path: Path) -> Non
     import numpy as np
 
     pytest.importorskip("trac_ik")
-    from robustik.commands.bench import _judge, _tracik_peer, load_robots
+    from peers.tracik_ik import peer as tracik_peer
 
     try:
         (br,) = load_robots(["panda"], tmp_path)
     except ModelError:
         pytest.skip("the benchmark loads example-robot-data URDFs")
-    peer = _tracik_peer(br, 0.05, 1e-5)  # a generous timeout: this checks answers, not speed
+    peer = tracik_peer(br, 0.05, 1e-5)  # a generous timeout: this checks answers, not speed
     # The wheel reads the <safety_controller> soft limits as 0: the ranges collapse to [0, 0].
     assert "limits read as [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]" in peer.settings
     robot = br.robot

@@ -8,11 +8,14 @@ second copy of the equations.
 The iteration (one target)
     1. Forward kinematics and the 6 x n geometric Jacobian in one pass (the compiled chain kernel of
        :mod:`robustik.model.kinematics`), and the pose error
-       :math:`e = [p^* - p;\ \log(R^* R^T)]`, position rows first (:func:`robustik.spatial.pose_error`).
-    2. Converged when :math:`\|e_p\| \le` ``tol_pos`` [m] and :math:`\|e_r\| \le` ``tol_rot`` [rad].
+       :math:`e = [p^* - p;\ \log(R^* R^T)]`, position rows first (:func:`robustik.spatial.pose_error`)
+       (stage :func:`_measure`).
+    2. Converged when :math:`\|e_p\| \le` ``tol_pos`` [m] and :math:`\|e_r\| \le` ``tol_rot`` [rad]
+       (the acceptance, in :func:`_solve_one`'s loop, and :func:`_correct` after a null-space step).
     3. Joint weights (the paper's limit weighting (24)-(26) with a region of zero width): a joint
        that sits at a limit while the descent direction :math:`g = J^T W_x^2 e` pushes it outward
-       gets the weight ``limit_weight`` (the paper's :math:`w_{q0l}`); every other joint has weight 1.
+       gets the weight ``limit_weight`` (the paper's :math:`w_{q0l}`); every other joint has weight 1
+       (stage :func:`_limit_weights`).
     4. Damping that follows the error, as in Chan and Lawrence's (21) and Sugihara's
        Levenberg-Marquardt method: :math:`\alpha = \lambda E + \alpha_0` with
        :math:`E = \tfrac12 e^T W_x^2 e`, ``damping_gain`` :math:`\lambda` and ``damping_floor``
@@ -21,10 +24,11 @@ The iteration (one target)
     5. The step :math:`\delta q` of the paper's (17) by :func:`robustik.wdls.wdls_into` (Cholesky of
        the 6 x 6 :math:`J_w J_w^T + \alpha I`), scaled uniformly so that no joint moves more than
        ``max_step`` [rad or m], then :math:`q \leftarrow \operatorname{clip}(q + \delta q,
-       q_{lo}, q_{hi})`: a configuration outside the limits is never formed, let alone returned.
+       q_{lo}, q_{hi})`: a configuration outside the limits is never formed, let alone returned
+       (stage :func:`_step`).
     6. Restart from a random configuration within the limits when the attempt stalls (:math:`E` has
        not fallen by the factor ``stall_factor`` over the last ``stall_window`` iterations) or after
-       ``attempt_iters`` iterations.
+       ``attempt_iters`` iterations (stall detection: :func:`_stall`; the restart: :func:`_random_q`).
 
     The solve stops at the tolerance, after ``max_iter`` iterations in all (restarts included), or
     when ``timeout`` [s] has passed (a monotonic clock read every 4 iterations from compiled code).
@@ -54,7 +58,7 @@ import sys
 import time
 import weakref
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal, NamedTuple
 
 import numba as nb
 import numpy as np
@@ -95,15 +99,44 @@ REASONS: tuple[Reason, ...] = ("converged", "max_iter", "timeout")
 
 _CONVERGED, _MAX_ITER, _TIMEOUT = 0, 1, 2
 
-# Layout of the float and int parameter vectors handed to the kernel.
-_F_TOL_POS, _F_TOL_ROT, _F_LAMBDA, _F_FLOOR, _F_WLOCK, _F_STALL = 0, 1, 2, 3, 4, 5
-_F_GAIN, _F_TIMEOUT_NS, _F_WX_POS, _F_WX_ROT, _F_MAX_STEP, _F_SEC_IMPROVE = 6, 7, 8, 9, 10, 11
-_NF = 12
-_I_MAX_ITER, _I_STALL_WINDOW, _I_ATTEMPT, _I_SEC_ITERS, _I_SEC_CORRECT = 0, 1, 2, 3, 4
-_NI = 5
-# Layout of the per-target information the kernel writes.
-_INFO_POS, _INFO_ROT, _INFO_ITER, _INFO_RESTARTS, _INFO_REASON = 0, 1, 2, 3, 4
-_NINFO = 5
+# The kernel's parameters: one record of this dtype (a numpy structured array of length 1, read by
+# field name in compiled code; dispatching on one array costs no more than on the plain vectors it
+# replaced). Built and validated by _pack_parameters from IKSettings.
+PARAMETERS = np.dtype(
+    [
+        ("tol_pos", np.float64),  # [m]
+        ("tol_rot", np.float64),  # [rad]
+        ("damping_gain", np.float64),  # lambda of alpha = lambda E + alpha_0
+        ("damping_floor", np.float64),  # alpha_0
+        ("limit_weight", np.float64),  # w_q0l of a joint held at a limit
+        ("stall_factor", np.float64),
+        ("secondary_gain", np.float64),  # k of v = k (q_ref - q)
+        ("timeout_ns", np.float64),  # 0: no timeout
+        ("wx_pos", np.float64),  # task weight of the position rows (NORM = pi / reach, or 1)
+        ("wx_rot", np.float64),
+        ("max_step", np.float64),  # [rad or m]
+        ("secondary_improve", np.float64),
+        ("max_iter", np.int64),
+        ("stall_window", np.int64),
+        ("attempt_iters", np.int64),
+        ("secondary_iters", np.int64),
+        ("secondary_correct", np.int64),
+    ],
+    align=True,
+)
+"""The record of run parameters the compiled solver reads (fields named as in :class:`IKSettings`)."""
+
+TARGET_INFO = np.dtype(
+    [
+        ("pos_error", np.float64),  # [m], of the returned q
+        ("rot_error", np.float64),  # [rad], of the returned q
+        ("iterations", np.int64),
+        ("restarts", np.int64),
+        ("reason", np.int64),  # an index into REASONS
+    ],
+    align=True,
+)
+"""The record the compiled solver writes for each target."""
 
 # --- a monotonic clock and a counter-based random stream, both callable from compiled code -----------
 
@@ -158,7 +191,107 @@ def _uniform(state: npt.NDArray[np.uint64]) -> float:
     return float(_mix64(state[0]) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
-# --- the compiled solver ---------------------------------------------------------------------------
+# --- the compiled solver, in stages ---------------------------------------------------------------
+#
+# One solve (_solve_one) walks a loop whose state is named: the configuration and its arrays
+# (_Workspace), the attempt from the last start (_Attempt, for the stall test), the best
+# configuration met and the solution kept (_Kept), and where the secondary criterion stands
+# (_Secondary). Each stage below is one step of the algorithm in the module docstring.
+
+Record = Any
+"""A numpy record (one element of a structured array of dtype PARAMETERS or TARGET_INFO)."""
+
+# Phases of a solve: solving; a null-space step of (18) is next; correcting after one.
+_SOLVING, _NULL_STEP, _CORRECTING = 0, 1, 2
+
+
+class _Run(NamedTuple):
+    """The run parameters as scalars, read once from the record of :data:`PARAMETERS`."""
+
+    tol_pos: float
+    tol_rot: float
+    damping_gain: float
+    damping_floor: float
+    limit_weight: float
+    stall_factor: float
+    secondary_gain: float
+    timeout_ns: float
+    wx_pos: float
+    wx_rot: float
+    max_step: float
+    secondary_improve: float
+    max_iter: int
+    stall_window: int
+    attempt_iters: int
+    secondary_iters: int
+    secondary_correct: int
+
+
+@nb.njit(cache=True, inline="always")
+def _run_of(p: Record) -> _Run:
+    """The record ``p`` as scalars (kept in registers, where loads from a record would repeat)."""
+    return _Run(
+        p.tol_pos,
+        p.tol_rot,
+        p.damping_gain,
+        p.damping_floor,
+        p.limit_weight,
+        p.stall_factor,
+        p.secondary_gain,
+        p.timeout_ns,
+        p.wx_pos,
+        p.wx_rot,
+        p.max_step,
+        p.secondary_improve,
+        p.max_iter,
+        p.stall_window,
+        p.attempt_iters,
+        p.secondary_iters,
+        p.secondary_correct,
+    )
+
+
+class _Workspace(NamedTuple):
+    """The arrays of one solve, allocated once: what one iteration reads and writes."""
+
+    q: FloatArray  # (n,) the current configuration
+    q_best: FloatArray  # (n,) the configuration of smallest E met
+    q_sol: FloatArray  # (n,) the solution kept (within tolerance)
+    T: FloatArray  # (4, 4) tip pose at q
+    J: FloatArray  # (6, n) geometric Jacobian at q
+    no_a: FloatArray  # (0, 6): the chain walk skips the joint axes
+    e: FloatArray  # (6,) pose error, position rows first
+    wx: FloatArray  # (6,) task weights, the diagonal of Wx
+    wx2: FloatArray  # (6,) their squares
+    wq: FloatArray  # (n,) joint weights, the diagonal of Wq
+    dq: FloatArray  # (n,) the step
+    v: FloatArray  # (n,) the joint-space term v of (18)
+    work: FloatArray  # the solver's scratch (wdls_work_size(6, n))
+    stream: npt.NDArray[np.uint64]  # (1,) state of the target's random stream
+
+
+class _Attempt(NamedTuple):
+    """The attempt from the last start: its iterations, its smallest E, E at its window's start."""
+
+    iterations: int
+    best_E: float
+    window_E: float
+
+
+class _Kept(NamedTuple):
+    """A configuration kept for the answer (its array is in the workspace): score, errors [m], [rad]."""
+
+    score: float  # E for the best configuration, |q - q_ref|^2 for the solution
+    pos: float
+    rot: float
+
+
+class _Secondary(NamedTuple):
+    """Where the secondary criterion stands: the phase, null-space steps made, correcting steps."""
+
+    phase: int
+    steps: int
+    correcting: int
 
 
 @nb.njit(cache=True, inline="always")
@@ -167,205 +300,260 @@ def _random_q(lo: FloatArray, hi: FloatArray, state: npt.NDArray[np.uint64], q: 
         q[i] = lo[i] + (hi[i] - lo[i]) * _uniform(state)
 
 
-@nb.njit(cache=True)
-def _solve_one(
-    frames: FloatArray,
+@nb.njit(cache=True, inline="always")
+def _workspace(n: int, p: _Run, stream: np.uint64) -> _Workspace:
+    """The arrays of a solve for ``n`` variables, the task weights set from ``p``."""
+    ws = _Workspace(
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty((4, 4)),
+        np.empty((6, n)),
+        np.empty((0, 6)),
+        np.empty(6),
+        np.empty(6),
+        np.empty(6),
+        np.ones(n),
+        np.empty(n),
+        np.zeros(n),
+        np.empty(wdls_work_size(6, n)),
+        np.empty(1, dtype=np.uint64),
+    )
+    for r in range(3):
+        ws.wx[r] = p.wx_pos
+        ws.wx[r + 3] = p.wx_rot
+    for r in range(6):
+        ws.wx2[r] = ws.wx[r] * ws.wx[r]
+    ws.stream[0] = stream
+    return ws
+
+
+@nb.njit(cache=True, inline="always")
+def _start(
+    q: FloatArray,
+    q_start: FloatArray,
+    use_start: bool,
     lower: FloatArray,
     upper: FloatArray,
     sample_lo: FloatArray,
     sample_hi: FloatArray,
+    stream: npt.NDArray[np.uint64],
+) -> None:
+    """The first configuration: ``q_start`` clipped into the limits, or a random one within them."""
+    if use_start:
+        for i in range(q.shape[0]):
+            q[i] = min(upper[i], max(lower[i], q_start[i]))
+    else:
+        _random_q(sample_lo, sample_hi, stream, q)
+
+
+@nb.njit(cache=True, inline="always")
+def _error_norms(e: FloatArray, wx2: FloatArray) -> tuple[float, float, float]:
+    """Of the pose error ``e`` (6,): the position error [m], the angle [rad], and E (``wx2``: Wx²)."""
+    pos = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    rot = math.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
+    E = 0.0
+    for r in range(6):
+        E += wx2[r] * e[r] * e[r]
+    return pos, rot, 0.5 * E
+
+
+@nb.njit(cache=True, inline="always")
+def _distance2(q: FloatArray, q_ref: FloatArray) -> float:
+    r""":math:`\|q - q_{ref}\|^2`, the secondary criterion's cost."""
+    cost = 0.0
+    for i in range(q.shape[0]):
+        cost += (q[i] - q_ref[i]) ** 2
+    return cost
+
+
+@nb.njit(cache=True, inline="always")
+def _stall(attempt: _Attempt, E: float, p: _Run) -> tuple[bool, _Attempt]:
+    """Stall detection: whether to restart, and the attempt after this iteration.
+
+    The test reads the attempt's smallest E, so that an oscillating but converging attempt (near a
+    singularity) is kept: restart when it has not fallen below ``stall_factor`` times its value at
+    the start of the window, or after ``attempt_iters`` iterations.
+    """
+    it = attempt.iterations + 1
+    best_E = min(attempt.best_E, E)
+    window_E = attempt.window_E
+    restart = it > p.attempt_iters
+    window = p.stall_window
+    if it == 1:
+        window_E = E
+    elif not restart and it % window == 1 % window:
+        restart = best_E > p.stall_factor * window_E
+        window_E = best_E
+    if restart:
+        return True, _Attempt(0, np.inf, window_E)
+    return False, _Attempt(it, best_E, window_E)
+
+
+@nb.njit(cache=True, inline="always")
+def _correct(
+    sec: _Secondary,
+    sol: _Kept,
+    within: bool,
+    pos: float,
+    rot: float,
+    q: FloatArray,
+    q_ref: FloatArray,
+    q_sol: FloatArray,
+    p: _Run,
+) -> tuple[bool, _Secondary, _Kept]:
+    """Acceptance after a null-space step: whether the solve is done, the phase, the solution kept.
+
+    Back within tolerance, the configuration replaces the solution if it is nearer ``q_ref`` by more
+    than ``secondary_improve`` (another null-space step follows), else the solve is done; outside,
+    plain steps correct it, ``secondary_correct`` of them at most.
+    """
+    if within:
+        cost = _distance2(q, q_ref)
+        if cost < sol.score * (1.0 - p.secondary_improve):
+            q_sol[:] = q
+            return False, _Secondary(_NULL_STEP, sec.steps, 0), _Kept(cost, pos, rot)
+        return True, sec, sol
+    if sec.correcting + 1 > p.secondary_correct:
+        return True, sec, sol
+    return False, _Secondary(sec.phase, sec.steps, sec.correcting + 1), sol
+
+
+@nb.njit(cache=True, inline="always")
+def _limit_weights(
+    q: FloatArray,
+    J: FloatArray,
+    e: FloatArray,
+    wx2: FloatArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    p: _Run,
+    q_ref: FloatArray,
+    use_v: bool,
+    wq: FloatArray,
+    v: FloatArray,
+) -> None:
+    """Joint weights (24)-(26) with a region of zero width, and the null-space term ``v``.
+
+    A joint at a limit while the descent direction :math:`g = J^T W_x^2 e` pushes it outward gets the
+    weight ``limit_weight``; every other joint 1: into ``wq``. With ``use_v``, ``v`` receives
+    :math:`k (q_{ref} - q)` on the free joints.
+    """
+    held = p.limit_weight
+    gain = p.secondary_gain
+    for i in range(q.shape[0]):
+        g = 0.0
+        for r in range(6):
+            g += J[r, i] * wx2[r] * e[r]
+        wq[i] = 1.0
+        if (q[i] <= lower[i] and g < 0.0) or (q[i] >= upper[i] and g > 0.0):
+            wq[i] = held
+        if use_v:
+            v[i] = gain * (q_ref[i] - q[i]) if wq[i] == 1.0 else 0.0
+
+
+@nb.njit(cache=True, inline="always")
+def _take_step(q: FloatArray, dq: FloatArray, lower: FloatArray, upper: FloatArray, max_step: float) -> None:
+    """``q += dq``, the step scaled whole so that no joint moves more than ``max_step``, then clipped.
+
+    A configuration outside the limits is never formed, let alone returned.
+    """
+    big = 0.0
+    for i in range(q.shape[0]):
+        big = max(big, abs(dq[i]))
+    scale = max_step / big if big > max_step else 1.0
+    for i in range(q.shape[0]):
+        q[i] = min(upper[i], max(lower[i], q[i] + scale * dq[i]))
+
+
+@nb.njit(cache=True, inline="always")
+def _answer(
+    kept: _Kept, q: FloatArray, iterations: int, restarts: int, reason: int, q_out: FloatArray, out: Record
+) -> None:
+    """Write the configuration kept and its figures into ``q_out`` and the record ``out``."""
+    q_out[:] = q
+    out.pos_error = kept.pos
+    out.rot_error = kept.rot
+    out.iterations = iterations
+    out.restarts = restarts
+    out.reason = reason
+
+
+@nb.njit(cache=True)
+def _solve_one(
+    frames: FloatArray,
+    limits: FloatArray,
     Tt: FloatArray,
     q_start: FloatArray,
     use_start: bool,
     q_ref: FloatArray,
     use_ref: bool,
-    fp: FloatArray,
-    ip: npt.NDArray[np.int64],
+    record: Record,
     stream: np.uint64,
     q_out: FloatArray,
-    info: FloatArray,
+    out: Record,
 ) -> None:
-    """Solve one target ``Tt`` (4, 4); write the answer into ``q_out`` (n,) and ``info`` (5,).
+    """Solve one target ``Tt`` (4, 4); write the answer into ``q_out`` (n,) and the record ``out``.
 
-    ``info`` receives ``(pos_error, rot_error, iterations, restarts, reason)``; the errors are those
-    of ``q_out`` itself. ``fp`` and ``ip`` hold the parameters (layout ``_F_*`` and ``_I_*``);
-    ``stream`` starts the target's random stream. See the module docstring for the algorithm.
+    ``limits`` (4, n) stacks lower, upper, and the box random configurations are drawn in;
+    ``record`` is of :data:`PARAMETERS`, ``out`` of :data:`TARGET_INFO` (its errors are those of
+    ``q_out`` itself); ``stream`` starts the target's random stream. The algorithm is in the module
+    docstring; each of its steps is a stage above.
     """
-    n = lower.shape[0]  # the chain's variables (fewer than its joints with mimic joints)
-    tol_pos = fp[_F_TOL_POS]
-    tol_rot = fp[_F_TOL_ROT]
-    lam = fp[_F_LAMBDA]
-    floor = fp[_F_FLOOR]
-    wlock = fp[_F_WLOCK]
-    stall_factor = fp[_F_STALL]
-    gain = fp[_F_GAIN]
-    timeout_ns = fp[_F_TIMEOUT_NS]
-    max_step = fp[_F_MAX_STEP]
-    sec_improve = fp[_F_SEC_IMPROVE]
-    max_iter = ip[_I_MAX_ITER]
-    stall_window = ip[_I_STALL_WINDOW]
-    attempt_max = ip[_I_ATTEMPT]
-    sec_iters = ip[_I_SEC_ITERS]
-    sec_correct = ip[_I_SEC_CORRECT]
-
-    T = np.empty((4, 4))
-    J = np.empty((6, n))
-    no_a = np.empty((0, 6))
-    e = np.empty(6)
-    wx = np.empty(6)
-    wx2 = np.empty(6)
-    for r in range(3):
-        wx[r] = fp[_F_WX_POS]
-        wx[r + 3] = fp[_F_WX_ROT]
-    for r in range(6):
-        wx2[r] = wx[r] * wx[r]
-    wq = np.ones(n)
-    dq = np.empty(n)
-    v = np.zeros(n)
-    work = np.empty(wdls_work_size(6, n))
-    q = np.empty(n)
-    q_best = np.empty(n)
-    q_sol = np.empty(n)
-    state = np.empty(1, dtype=np.uint64)
-    state[0] = stream
-
-    t0 = _monotonic_ns() if timeout_ns > 0.0 else 0  # type: ignore[call-arg]
-    if use_start:
-        for i in range(n):
-            q[i] = min(upper[i], max(lower[i], q_start[i]))
-    else:
-        _random_q(sample_lo, sample_hi, state, q)
-
-    best_E = np.inf
-    best_pos = np.inf
-    best_rot = np.inf
-    sol_pos = np.inf
-    sol_rot = np.inf
-    sol_cost = np.inf
-    have_sol = False
-    reason = _MAX_ITER
-    restarts = 0
-    attempt_it = 0
-    window_E = np.inf
-    attempt_E = np.inf
-    # phase 0: solving; 1: a null-space step of (18) is next; 2: correcting after it.
-    phase = 0
-    sec_done = 0
-    correct_it = 0
-    it = 0
-    while it < max_iter:
-        if timeout_ns > 0.0 and (it & 3) == 0 and it > 0 and _monotonic_ns() - t0 > timeout_ns:  # type: ignore[call-arg]
+    p = _run_of(record)
+    # The workspace's arrays as locals: read through the tuple, each access would count references.
+    q, q_best, q_sol, T, J, no_a, e, wx, wx2, wq, dq, v, work, state = _workspace(limits.shape[1], p, stream)
+    lower, upper, sample_lo, sample_hi = limits[0], limits[1], limits[2], limits[3]
+    _start(q, q_start, use_start, lower, upper, sample_lo, sample_hi, state)
+    t0 = _monotonic_ns() if p.timeout_ns > 0.0 else 0  # type: ignore[call-arg]
+    best = sol = _Kept(np.inf, np.inf, np.inf)
+    found = False
+    attempt = _Attempt(0, np.inf, np.inf)
+    sec = _Secondary(_SOLVING, 0, 0)
+    reason, restarts, it = _MAX_ITER, 0, 0
+    while it < p.max_iter:
+        if p.timeout_ns > 0.0 and (it & 3) == 0 and it > 0 and _monotonic_ns() - t0 > p.timeout_ns:  # type: ignore[call-arg]
             reason = _TIMEOUT
             break
         it += 1
-        _chain(frames, q, T, J, no_a)
+        _chain(frames, q, T, J, no_a)  # the tip pose and the Jacobian in one pass
         pose_error_into(Tt, T, e)
-        pos = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-        rot = math.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
-        E = 0.0
-        for r in range(6):
-            E += wx2[r] * e[r] * e[r]
-        E *= 0.5
-        if E < best_E:
-            best_E = E
-            best_pos = pos
-            best_rot = rot
+        pos, rot, E = _error_norms(e, wx2)
+        if E < best.score:
+            best = _Kept(E, pos, rot)
             q_best[:] = q
-        within = pos <= tol_pos and rot <= tol_rot
-
-        if phase == 0:
+        within = pos <= p.tol_pos and rot <= p.tol_rot
+        if sec.phase == _SOLVING:
             if within:
-                have_sol = True
-                sol_pos = pos
-                sol_rot = rot
+                found = True
+                sol = _Kept(_distance2(q, q_ref), pos, rot)
                 q_sol[:] = q
-                if not use_ref or sec_iters == 0:
-                    reason = _CONVERGED
+                if not use_ref or p.secondary_iters == 0:
                     break
-                sol_cost = 0.0
-                for i in range(n):
-                    sol_cost += (q[i] - q_ref[i]) ** 2
-                phase = 1
+                sec = _Secondary(_NULL_STEP, 0, 0)
             else:
-                # Stall test on the attempt's best E, so that an oscillating but converging
-                # attempt (near a singularity) is kept.
-                attempt_it += 1
-                attempt_E = min(attempt_E, E)
-                restart = attempt_it > attempt_max
-                if attempt_it == 1:
-                    window_E = E
-                elif not restart and attempt_it % stall_window == 1 % stall_window:
-                    restart = attempt_E > stall_factor * window_E
-                    window_E = attempt_E
+                restart, attempt = _stall(attempt, E, p)
                 if restart:
                     restarts += 1
-                    attempt_it = 0
-                    attempt_E = np.inf
                     _random_q(sample_lo, sample_hi, state, q)
                     continue
-        elif phase == 2:
-            if within:
-                cost = 0.0
-                for i in range(n):
-                    cost += (q[i] - q_ref[i]) ** 2
-                if cost < sol_cost * (1.0 - sec_improve):
-                    sol_cost = cost
-                    sol_pos = pos
-                    sol_rot = rot
-                    q_sol[:] = q
-                    phase = 1
-                else:
-                    reason = _CONVERGED
-                    break
-            else:
-                correct_it += 1
-                if correct_it > sec_correct:
-                    reason = _CONVERGED
-                    break
-        if phase == 1:
-            if sec_done >= sec_iters:
-                reason = _CONVERGED
+        elif sec.phase == _CORRECTING:
+            done, sec, sol = _correct(sec, sol, within, pos, rot, q, q_ref, q_sol, p)
+            if done:
                 break
-            sec_done += 1
-            correct_it = 0
-            phase = 2
-            use_v = True
-        else:
-            use_v = False
-
-        # Joint weights: hold a joint that sits at a limit while descent pushes it outward.
-        for i in range(n):
-            g = 0.0
-            for r in range(6):
-                g += J[r, i] * wx2[r] * e[r]
-            wq[i] = 1.0
-            if (q[i] <= lower[i] and g < 0.0) or (q[i] >= upper[i] and g > 0.0):
-                wq[i] = wlock
-            if use_v:
-                v[i] = gain * (q_ref[i] - q[i]) if wq[i] == 1.0 else 0.0
-        code = wdls_into(J, e, wx, wq, lam * E + floor, v, use_v, dq, work)
-        if code < 0:  # cannot happen with finite inputs and damping > 0; treat as a stall
-            attempt_it = attempt_max
+        use_v = sec.phase == _NULL_STEP
+        if use_v:
+            if sec.steps >= p.secondary_iters:
+                break
+            sec = _Secondary(_CORRECTING, sec.steps + 1, 0)
+        _limit_weights(q, J, e, wx2, lower, upper, p, q_ref, use_v, wq, v)
+        # The step of (17), or (18) with v; the solver never refuses finite inputs with damping > 0.
+        if wdls_into(J, e, wx, wq, p.damping_gain * E + p.damping_floor, v, use_v, dq, work) < 0:
+            attempt = _Attempt(p.attempt_iters, attempt.best_E, attempt.window_E)  # restart next
             continue
-        big = 0.0
-        for i in range(n):
-            big = max(big, abs(dq[i]))
-        scale = max_step / big if big > max_step else 1.0
-        for i in range(n):
-            q[i] = min(upper[i], max(lower[i], q[i] + scale * dq[i]))
-
-    if have_sol:
-        reason = _CONVERGED
-        q_out[:] = q_sol
-        info[_INFO_POS] = sol_pos
-        info[_INFO_ROT] = sol_rot
-    else:
-        q_out[:] = q_best
-        info[_INFO_POS] = best_pos
-        info[_INFO_ROT] = best_rot
-    info[_INFO_ITER] = it
-    info[_INFO_RESTARTS] = restarts
-    info[_INFO_REASON] = reason
+        _take_step(q, dq, lower, upper, p.max_step)
+    kept = sol if found else best
+    _answer(kept, q_sol if found else q_best, it, restarts, _CONVERGED if found else reason, q_out, out)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -377,15 +565,15 @@ def _ik_single(
     use_start: bool,
     q_ref: FloatArray,
     use_ref: bool,
-    fp: FloatArray,
-    ip: npt.NDArray[np.int64],
+    params: npt.NDArray[np.void],
     seed: np.uint64,
     q_out: FloatArray,
-    info: FloatArray,
+    info: npt.NDArray[np.void],
 ) -> int:
     """Check the inputs and solve by :func:`_solve_one`: 0, or 1 for a bad pose, 2 for a non-finite q0.
 
-    ``limits`` (4, n) stacks lower, upper, and the sampling bounds of random configurations.
+    ``limits`` (4, n) stacks lower, upper, and the sampling bounds of random configurations;
+    ``params`` (1,) is of :data:`PARAMETERS`, ``info`` (1,) of :data:`TARGET_INFO`.
     """
     if check_pose_code(Tt, ROTATION_TOL) != POSE_OK:
         return 1
@@ -395,20 +583,16 @@ def _ik_single(
                 return 2
     _solve_one(
         frames,
-        limits[0],
-        limits[1],
-        limits[2],
-        limits[3],
+        limits,
         Tt,
         q_start,
         use_start,
         q_ref,
         use_ref,
-        fp,
-        ip,
+        params[0],
         _stream_start(seed, np.uint64(0)),
         q_out,
-        info,
+        info[0],
     )
     return 0
 
@@ -423,31 +607,18 @@ def _batch_item(
     use_start: bool,
     Qref: FloatArray,
     use_ref: bool,
-    fp: FloatArray,
-    ip: npt.NDArray[np.int64],
+    params: npt.NDArray[np.void],
     seed: np.uint64,
     first: int,
     Qout: FloatArray,
-    info: FloatArray,
+    info: npt.NDArray[np.void],
 ) -> None:
-    # Q0 and Qref have N rows, or one row shared by every target.
-    _solve_one(
-        frames,
-        limits[0],
-        limits[1],
-        limits[2],
-        limits[3],
-        Tt[b],
-        Q0[b] if Q0.shape[0] > 1 else Q0[0],
-        use_start,
-        Qref[b] if Qref.shape[0] > 1 else Qref[0],
-        use_ref,
-        fp,
-        ip,
-        _stream_start(seed, np.uint64(first + b)),
-        Qout[b],
-        info[b],
-    )
+    # Q0 and Qref have N rows, or one row shared by every target. (A record taken outside a prange
+    # loop does not pass into it: params[0] is taken here, per target.)
+    q_start = Q0[b] if Q0.shape[0] > 1 else Q0[0]
+    q_ref = Qref[b] if Qref.shape[0] > 1 else Qref[0]
+    stream = _stream_start(seed, np.uint64(first + b))
+    _solve_one(frames, limits, Tt[b], q_start, use_start, q_ref, use_ref, params[0], stream, Qout[b], info[b])
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)
@@ -459,16 +630,15 @@ def _ik_batch_parallel(
     use_start: bool,
     Qref: FloatArray,
     use_ref: bool,
-    fp: FloatArray,
-    ip: npt.NDArray[np.int64],
+    params: npt.NDArray[np.void],
     seed: np.uint64,
     first: int,
     Qout: FloatArray,
-    info: FloatArray,
+    info: npt.NDArray[np.void],
 ) -> None:
     """Every target of ``Tt`` (N, 4, 4) by :func:`_solve_one`, in parallel (targets already checked)."""
     for b in nb.prange(Tt.shape[0]):
-        _batch_item(b, frames, limits, Tt, Q0, use_start, Qref, use_ref, fp, ip, seed, first, Qout, info)
+        _batch_item(b, frames, limits, Tt, Q0, use_start, Qref, use_ref, params, seed, first, Qout, info)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -480,16 +650,15 @@ def _ik_batch_serial(
     use_start: bool,
     Qref: FloatArray,
     use_ref: bool,
-    fp: FloatArray,
-    ip: npt.NDArray[np.int64],
+    params: npt.NDArray[np.void],
     seed: np.uint64,
     first: int,
     Qout: FloatArray,
-    info: FloatArray,
+    info: npt.NDArray[np.void],
 ) -> None:
     """:func:`_ik_batch_parallel` on the calling thread alone (for callers that parallelise above)."""
     for b in range(Tt.shape[0]):
-        _batch_item(b, frames, limits, Tt, Q0, use_start, Qref, use_ref, fp, ip, seed, first, Qout, info)
+        _batch_item(b, frames, limits, Tt, Q0, use_start, Qref, use_ref, params, seed, first, Qout, info)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -669,7 +838,7 @@ def _seed_u64(seed: int | None) -> np.uint64:
     return np.uint64(int(seed) & _U64_MASK)  # type: ignore[no-any-return]
 
 
-_PARAMETER_CACHE: dict[tuple[object, ...], tuple[FloatArray, npt.NDArray[np.int64]]] = {}
+_PARAMETER_CACHE: dict[tuple[object, ...], npt.NDArray[np.void]] = {}
 
 
 def _parameters(
@@ -679,7 +848,7 @@ def _parameters(
     max_iter: int,
     timeout: float | None,
     settings: IKSettings,
-) -> tuple[FloatArray, npt.NDArray[np.int64]]:
+) -> npt.NDArray[np.void]:
     """:func:`_pack_parameters`, memoised (a single solve is a few µs, so this matters)."""
     plain = (
         type(tol_pos) is float
@@ -707,8 +876,8 @@ def _pack_parameters(
     max_iter: int,
     timeout: float | None,
     settings: IKSettings,
-) -> tuple[FloatArray, npt.NDArray[np.int64]]:
-    """Validate the run parameters and pack them for the kernel."""
+) -> npt.NDArray[np.void]:
+    """Validate the run parameters; the (1,) record of :data:`PARAMETERS` the kernel reads."""
     for name, tol in (("tol_pos", tol_pos), ("tol_rot", tol_rot)):
         if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
             raise InvalidParameter(f"{name} must be a finite number > 0, got {tol!r}")
@@ -720,28 +889,30 @@ def _pack_parameters(
         raise InvalidParameter(f"timeout must be None or a finite number of seconds > 0, got {timeout!r}")
     if not isinstance(settings, IKSettings):
         raise InvalidParameter(f"settings must be an IKSettings, got {type(settings).__name__}")
-    fp = np.empty(_NF)
-    fp[_F_TOL_POS] = tol_pos
-    fp[_F_TOL_ROT] = tol_rot
-    fp[_F_LAMBDA] = settings.damping_gain
-    fp[_F_FLOOR] = settings.damping_floor
-    fp[_F_WLOCK] = settings.limit_weight
-    fp[_F_STALL] = settings.stall_factor
-    fp[_F_GAIN] = settings.secondary_gain
-    fp[_F_TIMEOUT_NS] = 0.0 if timeout is None else max(1.0, timeout * 1e9)
-    fp[_F_WX_POS] = math.pi / robot.reach if settings.task_weights == "paper" and robot.reach > 0 else 1.0
-    fp[_F_WX_ROT] = 1.0
-    fp[_F_MAX_STEP] = settings.max_step
-    fp[_F_SEC_IMPROVE] = settings.secondary_improve
-    ip = np.empty(_NI, dtype=np.int64)
-    ip[_I_MAX_ITER] = int(max_iter)
-    ip[_I_STALL_WINDOW] = settings.stall_window
-    ip[_I_ATTEMPT] = settings.attempt_iters
-    ip[_I_SEC_ITERS] = settings.secondary_iters
-    ip[_I_SEC_CORRECT] = settings.secondary_correct
-    fp.setflags(write=False)
-    ip.setflags(write=False)
-    return fp, ip
+    params = np.zeros(1, dtype=PARAMETERS)
+    p = params[0]
+    p["tol_pos"] = tol_pos
+    p["tol_rot"] = tol_rot
+    p["timeout_ns"] = 0.0 if timeout is None else max(1.0, timeout * 1e9)
+    p["wx_pos"] = math.pi / robot.reach if settings.task_weights == "paper" and robot.reach > 0 else 1.0
+    p["wx_rot"] = 1.0
+    p["max_iter"] = int(max_iter)
+    for name in (
+        "damping_gain",
+        "damping_floor",
+        "limit_weight",
+        "stall_factor",
+        "secondary_gain",
+        "max_step",
+        "secondary_improve",
+        "stall_window",
+        "attempt_iters",
+        "secondary_iters",
+        "secondary_correct",
+    ):
+        p[name] = getattr(settings, name)
+    params.setflags(write=False)
+    return params
 
 
 _LIMITS: weakref.WeakKeyDictionary[Robot, FloatArray] = weakref.WeakKeyDictionary()
@@ -846,7 +1017,7 @@ def ik(
         InvalidParameter: a tolerance, ``max_iter``, ``timeout``, ``seed``, ``secondary`` or
             ``settings`` out of its domain.
     """
-    fp, ip = _parameters(robot, tol_pos, tol_rot, max_iter, timeout, settings)
+    params = _parameters(robot, tol_pos, tol_rot, max_iter, timeout, settings)
     if type(target) is np.ndarray and target.dtype == np.float64 and target.shape == (4, 4):
         Tt = target if target.flags.c_contiguous else np.ascontiguousarray(target)
     else:
@@ -857,7 +1028,7 @@ def ik(
         q_start = _joint_rows(robot, q0, "q0", None)
     q_ref, use_ref = _reference(robot, secondary, q_start, batch=False)
     q = np.empty(robot.n)
-    info = np.empty(_NINFO)
+    info = np.empty(1, dtype=TARGET_INFO)
     code = _ik_single(
         robot._frames,
         _limits(robot),
@@ -866,8 +1037,7 @@ def ik(
         q_start is not None,
         q_ref,
         use_ref,
-        fp,
-        ip,
+        params,
         _seed_u64(seed),
         q,
         info,
@@ -877,7 +1047,7 @@ def ik(
         raise InvalidInput("target is not a rigid transform")  # pragma: no cover
     if code == 2:
         raise InvalidInput("q0 contains NaN or inf")
-    pos, rot, iterations, restarts, reason_code = info.tolist()
+    pos, rot, iterations, restarts, reason_code = info.item()
     reason = REASONS[int(reason_code)]
     return IKResult(
         q=q,
@@ -954,7 +1124,7 @@ def ik_batch(
             shapes, or a bad ``q0``.
         InvalidParameter: as for :func:`ik`, or a negative ``first_index``.
     """
-    fp, ip = _parameters(robot, tol_pos, tol_rot, max_iter, timeout, settings)
+    params = _parameters(robot, tol_pos, tol_rot, max_iter, timeout, settings)
     if isinstance(first_index, bool) or not isinstance(first_index, (int, np.integer)) or first_index < 0:
         raise InvalidParameter(f"first_index must be an int >= 0, got {first_index!r}")
     Tt = _as_targets(targets)
@@ -962,7 +1132,7 @@ def ik_batch(
     Q0 = _joint_rows(robot, q0, "q0", N)
     Qref, use_ref = _reference(robot, secondary, Q0, batch=True)
     Qout = np.empty((N, robot.n))
-    info = np.empty((N, _NINFO))
+    info = np.empty(N, dtype=TARGET_INFO)
     if N:
         kernel = _ik_batch_parallel if parallel else _ik_batch_serial
         kernel(
@@ -973,20 +1143,19 @@ def ik_batch(
             Q0 is not None,
             Qref,
             use_ref,
-            fp,
-            ip,
+            params,
             _seed_u64(seed),
             int(first_index),
             Qout,
             info,
         )
-    reason = info[:, _INFO_REASON].astype(np.int64)
+    reason = info["reason"].copy()
     return IKBatchResult(
         q=Qout,
         success=reason == _CONVERGED,
-        pos_error=info[:, _INFO_POS].copy(),
-        rot_error=info[:, _INFO_ROT].copy(),
-        iterations=info[:, _INFO_ITER].astype(np.int64),
-        restarts=info[:, _INFO_RESTARTS].astype(np.int64),
+        pos_error=info["pos_error"].copy(),
+        rot_error=info["rot_error"].copy(),
+        iterations=info["iterations"].copy(),
+        restarts=info["restarts"].copy(),
         reason_code=reason,
     )
