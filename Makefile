@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 
-.PHONY: demo test lint bench tracking clean
+.PHONY: demo test lint docs wheel startup bench tracking clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -26,16 +26,32 @@ $(VENV)/.bench-installed: pyproject.toml | $(BIN)/python
 demo: $(VENV)/.demo-installed
 	$(BIN)/robustik demo
 
+# Lint, format, the import contracts (pyproject's [tool.importlinter]) and the types (mypy, strict).
 lint: $(VENV)/.test-installed
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks examples tools docs/hooks
+	$(BIN)/ruff format --check src tests benchmarks examples tools docs/hooks
+	$(BIN)/lint-imports
+	$(BIN)/mypy
+
+# The documentation site (mkdocs.yml), warnings as errors, into out/site.
+docs: $(VENV)/.test-installed
+	$(BIN)/mkdocs build --strict --quiet
+
+# The sdist and the wheel; the wheel installed into a fresh venv outside the tree and the CLI run
+# from it (tools/check_wheel.py; a few minutes: the kernels compile from an empty cache).
+wheel: $(VENV)/.test-installed
+	$(BIN)/python tools/check_wheel.py
+
+# Cold and warm start-up times; writes docs/benchmarks/startup.md (a few minutes).
+startup: $(VENV)/.test-installed
+	$(BIN)/python benchmarks/bench_startup.py --markdown docs/benchmarks/startup.md
 
 # The browser tests drive the system's Chromium (Playwright's own browser download is not used).
 CHROMIUM ?= /usr/bin/chromium
 $(CHROMIUM):
 	apt-get update && apt-get install -y chromium
 
-test: lint $(CHROMIUM)
+test: lint docs wheel $(CHROMIUM)
 	$(BIN)/python -m pytest -q
 
 bench: $(VENV)/.test-installed
@@ -49,5 +65,5 @@ tracking: $(VENV)/.bench-installed
 # Also drops the compiled-kernel caches (importing robustik drops them by itself when a module with
 # kernels has changed, since numba keys a cache on its own source file only: robustik._kernel_cache).
 clean:
-	rm -rf $(VENV) build dist .pytest_cache .ruff_cache
+	rm -rf $(VENV) build dist out/site .pytest_cache .ruff_cache .mypy_cache
 	find src -name '*.nbi' -delete -o -name '*.nbc' -delete

@@ -50,7 +50,20 @@ print(json.dumps({"import": t_import - t0, "first_step": t_step - t0, "first_ik"
 
 _COMMANDS: dict[str, list[str]] = {
     "robustik info puma560": ["info", "puma560"],
-    "robustik solve --robot panda": ["solve", "--robot", "panda", "--xyz", "0.4", "0.1", "0.5", "--rpy", "3.1416", "0", "0", "--json"],
+    "robustik solve --robot panda": [
+        "solve",
+        "--robot",
+        "panda",
+        "--xyz",
+        "0.4",
+        "0.1",
+        "0.5",
+        "--rpy",
+        "3.1416",
+        "0",
+        "0",
+        "--json",
+    ],
     "robustik demo --quick": ["demo", "--quick", "--no-gif", "--no-replay", "--scenario", "wrist"],
 }
 

@@ -224,7 +224,8 @@ def pose_error_into(T_target: FloatArray, T: FloatArray, e: FloatArray) -> None:
         e[i] = T_target[i, 3] - T[i, 3]
 
     def dot(i: int, j: int) -> float:  # entry (i, j) of R_target R^T
-        return T_target[i, 0] * T[j, 0] + T_target[i, 1] * T[j, 1] + T_target[i, 2] * T[j, 2]
+        entry: float = T_target[i, 0] * T[j, 0] + T_target[i, 1] * T[j, 1] + T_target[i, 2] * T[j, 2]
+        return entry
 
     x, y, z = _log_rotation(
         dot(0, 0), dot(0, 1), dot(0, 2), dot(1, 0), dot(1, 1), dot(1, 2), dot(2, 0), dot(2, 1), dot(2, 2)
@@ -277,14 +278,18 @@ def so3_exp(rotvec: npt.ArrayLike) -> FloatArray:
         raise InvalidInput(f"a rotation vector has shape (3,), got {w.shape}")
     theta = float(np.linalg.norm(w))
     K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    R: FloatArray
     if theta < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + math.sin(theta) / theta * K + (1 - math.cos(theta)) / theta**2 * K @ K
+        R = np.eye(3) + K + 0.5 * K @ K
+    else:
+        R = np.eye(3) + math.sin(theta) / theta * K + (1 - math.cos(theta)) / theta**2 * K @ K
+    return R
 
 
 def rotation_angle(R: npt.ArrayLike) -> FloatArray:
     """Angle [rad] of rotation matrices of shape (..., 3, 3)."""
-    return np.linalg.norm(so3_log(R), axis=-1)
+    angle: FloatArray = np.linalg.norm(so3_log(R), axis=-1)
+    return angle
 
 
 def pose_error(T_target: npt.ArrayLike, T: npt.ArrayLike) -> FloatArray:

@@ -91,8 +91,8 @@ _C6 = -1.13596475577881948265e-11
 
 
 # Not inline="always": numba's own inlining would compile this body with the caller's fast-math flags,
-# and reassociation would fold the three-part reduction back into one product (errors of 1e-12 at
-# 1e5 rad, measured). LLVM still inlines it into the callers' loops, keeping these flags.
+# and reassociation would fold the three-part reduction back into one product (the error this causes:
+# docs/benchmarks/recorded.md). LLVM still inlines it into the callers' loops, keeping these flags.
 @nb.njit(cache=True, fastmath={"contract"})
 def _sincos_reduced(x: float) -> tuple[float, float]:
     """(sin x, cos x) for |x| <= SINCOS_MAX, branch-free so that a loop over it vectorises."""
@@ -114,11 +114,10 @@ def _sincos_reduced(x: float) -> tuple[float, float]:
 def sincos(x: float) -> tuple[float, float]:
     """``(sin x, cos x)``, within about two units in the last place of the exact values.
 
-    Measured: at most 2.0 ulp from glibc's ``sin`` / ``cos`` and 2.1 ulp from the exact values
-    (libm: 0.5), 0.6 ulp at the doubles nearest the multiples of pi/2. The reduced angle's rounding
-    error is dropped; carrying it into the kernels as fdlibm does gives 1 ulp but costs a fifth of
-    the batched kinematics' time (0.105 against 0.088 µs per UR5 configuration on one core), for
-    no visible gain in a chain whose products round more than that.
+    The reduced angle's rounding error is dropped: carrying it into the kernels, as fdlibm does,
+    would halve the error at a cost in the batched kinematics' time, for no visible gain in a chain
+    whose products round more than that. The measured errors and costs are in
+    ``docs/benchmarks/recorded.md``.
 
     Written out (rather than calling ``math``) so that a loop over many angles compiles to SIMD
     instructions: 4-8 angles per instruction instead of two library calls per angle. Arguments beyond

@@ -449,8 +449,9 @@ def _masters(urdf: Any, path: list[str], label: str) -> list[Joint]:
             masters[name] = Joint(name=name, type=j.type, **values)
         except (ModelError, InvalidParameter) as exc:
             raise URDFError(label, str(exc)) from None
-        if masters[name].mimic is not None:
-            wanted.append(masters[name].mimic.joint)
+        mimic = masters[name].mimic
+        if mimic is not None:
+            wanted.append(mimic.joint)
     return list(masters.values())
 
 

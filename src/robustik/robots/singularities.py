@@ -36,9 +36,8 @@ near the stretched arm is ``|r| v / (a b sin(theta))``, with ``a``, ``b`` the tw
 ``|r|`` the shoulder-to-wrist distance and ``theta`` the elbow's angle from the stretched position.
 At 10 degrees the elbow reaches its speed limit (pi rad/s on the UR5, the controller's 2 rad/s
 fallback on the Puma 560) for a radial speed of only 0.11 m/s (UR5) and 0.075 m/s (Puma 560), below
-a hand's slow reach, and the exact solution asked 1.09 times the UR5's limit just outside the
-region (measured: the wrist scenario after the wrist crossing, the command moving at 0.19 m/s along
-the lost direction). 15 degrees raises these speeds to 0.17 and 0.11 m/s.
+a hand's slow reach; 15 degrees raises these speeds to 0.17 and 0.11 m/s. (The run that showed it
+is in ``docs/benchmarks/recorded.md``.)
 """
 
 from __future__ import annotations

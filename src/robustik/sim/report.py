@@ -203,7 +203,7 @@ def write_html(
         rows = [m for group in by_scenario.values() for m in group]
         parts.append(_table_html(rows, ours))
     if physics is not None:
-        columns, rows = physics
+        columns, physics_rows = physics
         parts.append("<h2>Physics slave: the same commands into a MuJoCo simulation of the arm</h2>")
         parts.append(
             f"<p class='small'>{e(str(meta.get('physics slave', '')))}. Tip errors of the simulated arm "
@@ -211,14 +211,14 @@ def write_html(
             "that best aligns the measured joints with the commands; overshoot: the largest distance a joint "
             "ran ahead of its command; saturated: control periods with a joint at its torque limit.</p>"
         )
-        if rows:
+        if physics_rows:
             head = "".join(f"<th>{e(c)}</th>" for c in columns)
             ours_row = ' class="ours"'
             body = "".join(
                 f"<tr{ours_row if row[1] == ours else ''}>"
                 + "".join(f"<td>{e(x)}</td>" for x in row)
                 + "</tr>"
-                for row in rows
+                for row in physics_rows
             )
             parts.append(f"<table><tr>{head}</tr>{body}</table>")
     parts.append("<h2>Metrics</h2>")

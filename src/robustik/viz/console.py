@@ -46,8 +46,8 @@ _FOV = math.radians(50.0)  # the camera's vertical field of view
 _PLOT_WINDOW_S = 5.0  # seconds shown in the plots
 _PLOT_POINTS = 200  # points per series sent to the browser
 _UPDATE_HZ = 20.0  # the scene and the figures [Hz]
-_PLOT_EVERY = 5  # plots every 5th update (4 Hz): each data update redraws a uPlot chart, which at 20 Hz
-# takes a software-rendering browser from 55 to 3 frames per second (measured with 5 charts)
+_PLOT_EVERY = 5  # plots every 5th update (4 Hz): each data update redraws a uPlot chart, and at 20 Hz
+# the redraws stall a software-rendering browser (docs/benchmarks/recorded.md)
 _PALETTE = (
     (31, 119, 180),
     (255, 127, 14),
