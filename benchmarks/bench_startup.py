@@ -48,22 +48,12 @@ t_ik = time.perf_counter()
 print(json.dumps({"import": t_import - t0, "first_step": t_step - t0, "first_ik": t_ik - t0}))
 """
 
+SOLVE = ["solve", "--robot", "panda", "--xyz", "0.4", "0.1", "0.5", "--rpy", "180", "0", "0", "--degrees"]
+"""The arguments of the ``robustik solve`` that start-up checks run (also ``tools/check_wheel.py``)."""
+
 _COMMANDS: dict[str, list[str]] = {
     "robustik info puma560": ["info", "puma560"],
-    "robustik solve --robot panda": [
-        "solve",
-        "--robot",
-        "panda",
-        "--xyz",
-        "0.4",
-        "0.1",
-        "0.5",
-        "--rpy",
-        "3.1416",
-        "0",
-        "0",
-        "--json",
-    ],
+    "robustik solve --robot panda": SOLVE,
     "robustik demo --quick": ["demo", "--quick", "--no-gif", "--no-replay", "--scenario", "wrist"],
 }
 

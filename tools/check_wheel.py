@@ -25,6 +25,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from bench_startup import SOLVE  # noqa: E402
 
 
 def _run(cmd: list[str], **kw: object) -> subprocess.CompletedProcess[str]:
@@ -79,20 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         commands = {
             "robustik --version": ["--version"],
             "robustik info puma560 (cold)": ["info", "puma560"],
-            "robustik solve --robot panda (cold)": [
-                "solve",
-                "--robot",
-                "panda",
-                "--xyz",
-                "0.4",
-                "0.1",
-                "0.5",
-                "--rpy",
-                "180",
-                "0",
-                "0",
-                "--degrees",
-            ],
+            "robustik solve --robot panda (cold)": SOLVE,
             "robustik demo --quick (cold)": ["demo", "--quick", "--out", str(work / "out")],
             "robustik info puma560 (warm)": ["info", "puma560"],
         }
