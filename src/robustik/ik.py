@@ -25,7 +25,7 @@ The iteration (one target)
        the 6 x 6 :math:`J_w J_w^T + \alpha I`), scaled uniformly so that no joint moves more than
        ``max_step`` [rad or m], then :math:`q \leftarrow \operatorname{clip}(q + \delta q,
        q_{lo}, q_{hi})`: a configuration outside the limits is never formed, let alone returned
-       (stage :func:`_step`).
+       (the step, written in :func:`_solve_one`'s loop).
     6. Restart from a random configuration within the limits when the attempt stalls (:math:`E` has
        not fallen by the factor ``stall_factor`` over the last ``stall_window`` iterations) or after
        ``attempt_iters`` iterations (stall detection: :func:`_stall`; the restart: :func:`_random_q`).
@@ -286,6 +286,16 @@ class _Kept(NamedTuple):
     rot: float
 
 
+class _Answer(NamedTuple):
+    """One target's answer from the compiled solver (the fields of :data:`TARGET_INFO`)."""
+
+    pos_error: float  # [m], of the returned q
+    rot_error: float  # [rad], of the returned q
+    iterations: int
+    restarts: int
+    reason: int  # an index into REASONS
+
+
 class _Secondary(NamedTuple):
     """Where the secondary criterion stands: the phase, null-space steps made, correcting steps."""
 
@@ -356,6 +366,12 @@ def _error_norms(e: FloatArray, wx2: FloatArray) -> tuple[float, float, float]:
     for r in range(6):
         E += wx2[r] * e[r] * e[r]
     return pos, rot, 0.5 * E
+
+
+@nb.njit(cache=True, inline="always")
+def _timed_out(it: int, t0: int, timeout_ns: float) -> bool:
+    """Whether ``timeout_ns`` has passed since ``t0`` (the clock is read every 4 iterations)."""
+    return timeout_ns > 0.0 and (it & 3) == 0 and it > 0 and _monotonic_ns() - t0 > timeout_ns  # type: ignore[call-arg]
 
 
 @nb.njit(cache=True, inline="always")
@@ -452,33 +468,6 @@ def _limit_weights(
             v[i] = gain * (q_ref[i] - q[i]) if wq[i] == 1.0 else 0.0
 
 
-@nb.njit(cache=True, inline="always")
-def _take_step(q: FloatArray, dq: FloatArray, lower: FloatArray, upper: FloatArray, max_step: float) -> None:
-    """``q += dq``, the step scaled whole so that no joint moves more than ``max_step``, then clipped.
-
-    A configuration outside the limits is never formed, let alone returned.
-    """
-    big = 0.0
-    for i in range(q.shape[0]):
-        big = max(big, abs(dq[i]))
-    scale = max_step / big if big > max_step else 1.0
-    for i in range(q.shape[0]):
-        q[i] = min(upper[i], max(lower[i], q[i] + scale * dq[i]))
-
-
-@nb.njit(cache=True, inline="always")
-def _answer(
-    kept: _Kept, q: FloatArray, iterations: int, restarts: int, reason: int, q_out: FloatArray, out: Record
-) -> None:
-    """Write the configuration kept and its figures into ``q_out`` and the record ``out``."""
-    q_out[:] = q
-    out.pos_error = kept.pos
-    out.rot_error = kept.rot
-    out.iterations = iterations
-    out.restarts = restarts
-    out.reason = reason
-
-
 @nb.njit(cache=True)
 def _solve_one(
     frames: FloatArray,
@@ -491,18 +480,18 @@ def _solve_one(
     record: Record,
     stream: np.uint64,
     q_out: FloatArray,
-    out: Record,
-) -> None:
-    """Solve one target ``Tt`` (4, 4); write the answer into ``q_out`` (n,) and the record ``out``.
+) -> _Answer:
+    """Solve one target ``Tt`` (4, 4): the configuration into ``q_out`` (n,), its :class:`_Answer`.
 
     ``limits`` (4, n) stacks lower, upper, and the box random configurations are drawn in;
-    ``record`` is of :data:`PARAMETERS`, ``out`` of :data:`TARGET_INFO` (its errors are those of
-    ``q_out`` itself); ``stream`` starts the target's random stream. The algorithm is in the module
-    docstring; each of its steps is a stage above.
+    ``record`` is of :data:`PARAMETERS`; ``stream`` starts the target's random stream. The errors of
+    the answer are those of ``q_out`` itself. The algorithm is in the module docstring; each of its
+    steps is a stage above.
     """
     p = _run_of(record)
     # The workspace's arrays as locals: read through the tuple, each access would count references.
-    q, q_best, q_sol, T, J, no_a, e, wx, wx2, wq, dq, v, work, state = _workspace(limits.shape[1], p, stream)
+    n = limits.shape[1]  # the chain's variables (fewer than its joints with mimic joints)
+    q, q_best, q_sol, T, J, no_a, e, wx, wx2, wq, dq, v, work, state = _workspace(n, p, stream)
     lower, upper, sample_lo, sample_hi = limits[0], limits[1], limits[2], limits[3]
     _start(q, q_start, use_start, lower, upper, sample_lo, sample_hi, state)
     t0 = _monotonic_ns() if p.timeout_ns > 0.0 else 0  # type: ignore[call-arg]
@@ -512,7 +501,7 @@ def _solve_one(
     sec = _Secondary(_SOLVING, 0, 0)
     reason, restarts, it = _MAX_ITER, 0, 0
     while it < p.max_iter:
-        if p.timeout_ns > 0.0 and (it & 3) == 0 and it > 0 and _monotonic_ns() - t0 > p.timeout_ns:  # type: ignore[call-arg]
+        if _timed_out(it, t0, p.timeout_ns):
             reason = _TIMEOUT
             break
         it += 1
@@ -547,13 +536,20 @@ def _solve_one(
                 break
             sec = _Secondary(_CORRECTING, sec.steps + 1, 0)
         _limit_weights(q, J, e, wx2, lower, upper, p, q_ref, use_v, wq, v)
-        # The step of (17), or (18) with v; the solver never refuses finite inputs with damping > 0.
+        # The step (17), or (18) with v, scaled whole to max_step, then clipped into the limits; here
+        # rather than a stage of its own, whose inlining measured 2-3 % slower per solve.
         if wdls_into(J, e, wx, wq, p.damping_gain * E + p.damping_floor, v, use_v, dq, work) < 0:
             attempt = _Attempt(p.attempt_iters, attempt.best_E, attempt.window_E)  # restart next
             continue
-        _take_step(q, dq, lower, upper, p.max_step)
+        big = 0.0
+        for i in range(n):
+            big = max(big, abs(dq[i]))
+        scale = p.max_step / big if big > p.max_step else 1.0
+        for i in range(n):
+            q[i] = min(upper[i], max(lower[i], q[i] + scale * dq[i]))
     kept = sol if found else best
-    _answer(kept, q_sol if found else q_best, it, restarts, _CONVERGED if found else reason, q_out, out)
+    q_out[:] = q_sol if found else q_best
+    return _Answer(kept.pos, kept.rot, it, restarts, _CONVERGED if found else reason)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -568,20 +564,22 @@ def _ik_single(
     params: npt.NDArray[np.void],
     seed: np.uint64,
     q_out: FloatArray,
-    info: npt.NDArray[np.void],
-) -> int:
-    """Check the inputs and solve by :func:`_solve_one`: 0, or 1 for a bad pose, 2 for a non-finite q0.
+) -> tuple[int, _Answer]:
+    """Check the inputs and solve by :func:`_solve_one`: (code, answer).
 
+    The code is 0, or 1 for a bad pose, 2 for a non-finite q0 (the answer is then meaningless).
     ``limits`` (4, n) stacks lower, upper, and the sampling bounds of random configurations;
-    ``params`` (1,) is of :data:`PARAMETERS`, ``info`` (1,) of :data:`TARGET_INFO`.
+    ``params`` (1,) is of :data:`PARAMETERS`. The answer comes back as a tuple: boxing it costs less
+    than a record array allocated and read for each call.
     """
+    nothing = _Answer(np.nan, np.nan, 0, 0, _MAX_ITER)
     if check_pose_code(Tt, ROTATION_TOL) != POSE_OK:
-        return 1
+        return 1, nothing
     if use_start:
         for i in range(q_start.shape[0]):
             if not math.isfinite(q_start[i]):
-                return 2
-    _solve_one(
+                return 2, nothing
+    answer = _solve_one(
         frames,
         limits,
         Tt,
@@ -592,9 +590,8 @@ def _ik_single(
         params[0],
         _stream_start(seed, np.uint64(0)),
         q_out,
-        info[0],
     )
-    return 0
+    return 0, answer
 
 
 @nb.njit(cache=True, inline="always")
@@ -618,7 +615,13 @@ def _batch_item(
     q_start = Q0[b] if Q0.shape[0] > 1 else Q0[0]
     q_ref = Qref[b] if Qref.shape[0] > 1 else Qref[0]
     stream = _stream_start(seed, np.uint64(first + b))
-    _solve_one(frames, limits, Tt[b], q_start, use_start, q_ref, use_ref, params[0], stream, Qout[b], info[b])
+    answer = _solve_one(frames, limits, Tt[b], q_start, use_start, q_ref, use_ref, params[0], stream, Qout[b])
+    out = info[b]
+    out.pos_error = answer.pos_error
+    out.rot_error = answer.rot_error
+    out.iterations = answer.iterations
+    out.restarts = answer.restarts
+    out.reason = answer.reason
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)
@@ -1028,8 +1031,7 @@ def ik(
         q_start = _joint_rows(robot, q0, "q0", None)
     q_ref, use_ref = _reference(robot, secondary, q_start, batch=False)
     q = np.empty(robot.n)
-    info = np.empty(1, dtype=TARGET_INFO)
-    code = _ik_single(
+    code, (pos, rot, iterations, restarts, reason_code) = _ik_single(
         robot._frames,
         _limits(robot),
         Tt,
@@ -1040,20 +1042,18 @@ def ik(
         params,
         _seed_u64(seed),
         q,
-        info,
     )
     if code == 1:
         validate_pose(Tt, "target")  # raises with the reason
         raise InvalidInput("target is not a rigid transform")  # pragma: no cover
     if code == 2:
         raise InvalidInput("q0 contains NaN or inf")
-    pos, rot, iterations, restarts, reason_code = info.item()
-    reason = REASONS[int(reason_code)]
+    reason = REASONS[reason_code]
     return IKResult(
         q=q,
         success=reason == "converged",
-        iterations=int(iterations),
-        restarts=int(restarts),
+        iterations=iterations,
+        restarts=restarts,
         pos_error=pos,
         rot_error=rot,
         reason=reason,
