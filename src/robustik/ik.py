@@ -375,6 +375,16 @@ def _timed_out(it: int, t0: int, timeout_ns: float) -> bool:
 
 
 @nb.njit(cache=True, inline="always")
+def _copy(src: FloatArray, dst: FloatArray) -> None:
+    """``dst[:] = src`` for two arrays of one length, without the slice assignment's shape check.
+
+    The check's error path (a message formatted in compiled code) adds seconds to a first start.
+    """
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@nb.njit(cache=True, inline="always")
 def _distance2(q: FloatArray, q_ref: FloatArray) -> float:
     r""":math:`\|q - q_{ref}\|^2`, the secondary criterion's cost."""
     cost = 0.0
@@ -427,7 +437,7 @@ def _correct(
     if within:
         cost = _distance2(q, q_ref)
         if cost < sol.score * (1.0 - p.secondary_improve):
-            q_sol[:] = q
+            _copy(q, q_sol)
             return False, _Secondary(_NULL_STEP, sec.steps, 0), _Kept(cost, pos, rot)
         return True, sec, sol
     if sec.correcting + 1 > p.secondary_correct:
@@ -510,13 +520,13 @@ def _solve_one(
         pos, rot, E = _error_norms(e, wx2)
         if E < best.score:
             best = _Kept(E, pos, rot)
-            q_best[:] = q
+            _copy(q, q_best)
         within = pos <= p.tol_pos and rot <= p.tol_rot
         if sec.phase == _SOLVING:
             if within:
                 found = True
                 sol = _Kept(_distance2(q, q_ref), pos, rot)
-                q_sol[:] = q
+                _copy(q, q_sol)
                 if not use_ref or p.secondary_iters == 0:
                     break
                 sec = _Secondary(_NULL_STEP, 0, 0)
@@ -548,7 +558,7 @@ def _solve_one(
         for i in range(n):
             q[i] = min(upper[i], max(lower[i], q[i] + scale * dq[i]))
     kept = sol if found else best
-    q_out[:] = q_sol if found else q_best
+    _copy(q_sol if found else q_best, q_out)
     return _Answer(kept.pos, kept.rot, it, restarts, _CONVERGED if found else reason)
 
 

@@ -29,8 +29,10 @@ def finite_difference_jacobian(robot: Robot, q: npt.ArrayLike, h: float = 1e-6) 
     """
     qa = np.asarray(q, dtype=float)
     steps = h * np.eye(robot.n)
-    Tp = robot.fk(qa + steps)  # (n, 4, 4)
-    Tm = robot.fk(qa - steps)
+    # One configuration at a time: 2n single calls cost microseconds, and a first start compiles only
+    # the single-configuration kernel, not the batched one as well.
+    Tp = np.stack([robot.fk(qa + step) for step in steps])  # (n, 4, 4)
+    Tm = np.stack([robot.fk(qa - step) for step in steps])
     J = np.empty((6, robot.n))
     J[:3] = ((Tp[:, :3, 3] - Tm[:, :3, 3]) / (2 * h)).T
     J[3:] = (so3_log(Tp[:, :3, :3] @ np.swapaxes(Tm[:, :3, :3], 1, 2)) / (2 * h)).T
