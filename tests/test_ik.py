@@ -537,3 +537,32 @@ def test_cli_solve_other_errors(tmp_path, capsys) -> None:
         cli.main(["solve", "--targets", str(tmp_path / "ok.npy"), "--output", str(tmp_path / "q.xlsx")]) == 2
     )
     assert "unknown output format" in capsys.readouterr().err
+
+
+def test_the_parameter_record_carries_every_setting_by_name() -> None:
+    import dataclasses
+
+    from robustik.ik import PARAMETERS, _pack_parameters
+
+    robot = robots.puma560()
+    settings = IKSettings(
+        damping_gain=0.2,
+        damping_floor=2e-9,
+        limit_weight=0.25,
+        max_step=0.5,
+        stall_window=4,
+        stall_factor=0.6,
+        attempt_iters=70,
+        secondary_gain=0.4,
+        secondary_iters=9,
+        secondary_correct=5,
+        secondary_improve=2e-3,
+    )
+    params = _pack_parameters(robot, 1e-4, 2e-4, 77, 0.5, settings)
+    assert params.dtype == PARAMETERS and params.shape == (1,) and not params.flags.writeable
+    p = params[0]
+    for f in dataclasses.fields(IKSettings):
+        if f.name != "task_weights":  # it becomes the weights below
+            assert p[f.name] == getattr(settings, f.name), f.name
+    assert (p["tol_pos"], p["tol_rot"], p["max_iter"], p["timeout_ns"]) == (1e-4, 2e-4, 77, 0.5e9)
+    assert p["wx_pos"] == pytest.approx(math.pi / robot.reach) and p["wx_rot"] == 1.0
