@@ -5,50 +5,48 @@ One compiled kernel, :func:`_solve_one`, solves one target; :func:`ik` calls it 
 :mod:`robustik.distributed` runs :func:`ik_batch` on chunks of a batch on a Dask cluster. There is no
 second copy of the equations.
 
-The iteration (one target)
-    1. Forward kinematics and the 6 x n geometric Jacobian in one pass (the compiled chain kernel of
-       :mod:`robustik.model.kinematics`), and the pose error
-       :math:`e = [p^* - p;\ \log(R^* R^T)]`, position rows first (:func:`robustik.spatial.pose_error`)
-       (stage :func:`_measure`).
-    2. Converged when :math:`\|e_p\| \le` ``tol_pos`` [m] and :math:`\|e_r\| \le` ``tol_rot`` [rad]
-       (the acceptance, in :func:`_solve_one`'s loop, and :func:`_correct` after a null-space step).
-    3. Joint weights (the paper's limit weighting (24)-(26) with a region of zero width): a joint
-       that sits at a limit while the descent direction :math:`g = J^T W_x^2 e` pushes it outward
-       gets the weight ``limit_weight`` (the paper's :math:`w_{q0l}`); every other joint has weight 1
-       (stage :func:`_limit_weights`).
-    4. Damping that follows the error, as in Chan and Lawrence's (21) and Sugihara's
-       Levenberg-Marquardt method: :math:`\alpha = \lambda E + \alpha_0` with
-       :math:`E = \tfrac12 e^T W_x^2 e`, ``damping_gain`` :math:`\lambda` and ``damping_floor``
-       :math:`\alpha_0`. Far from the target the step is short and safe; near it :math:`\alpha \to
-       \alpha_0` and the step becomes Gauss-Newton, which converges quadratically.
-    5. The step :math:`\delta q` of the paper's (17) by :func:`robustik.wdls.wdls_into` (Cholesky of
-       the 6 x 6 :math:`J_w J_w^T + \alpha I`), scaled uniformly so that no joint moves more than
-       ``max_step`` [rad or m], then :math:`q \leftarrow \operatorname{clip}(q + \delta q,
-       q_{lo}, q_{hi})`: a configuration outside the limits is never formed, let alone returned
-       (the step, written in :func:`_solve_one`'s loop).
-    6. Restart from a random configuration within the limits when the attempt stalls (:math:`E` has
-       not fallen by the factor ``stall_factor`` over the last ``stall_window`` iterations) or after
-       ``attempt_iters`` iterations (stall detection: :func:`_stall`; the restart: :func:`_random_q`).
+The iteration (one target):
 
-    The solve stops at the tolerance, after ``max_iter`` iterations in all (restarts included), or
-    when ``timeout`` [s] has passed (a monotonic clock read every 4 iterations from compiled code).
-    On failure it returns the configuration of smallest :math:`E` it met (within the limits).
+1. Forward kinematics and the 6 x n geometric Jacobian in one pass (the compiled chain kernel of
+   :mod:`robustik.model.kinematics`), and the pose error
+   :math:`e = [p^* - p;\ \log(R^* R^T)]`, position rows first (:func:`robustik.spatial.pose_error`);
+   the norms and :math:`E` by :func:`_error_norms`.
+2. Converged when :math:`\|e_p\| \le` ``tol_pos`` [m] and :math:`\|e_r\| \le` ``tol_rot`` [rad]
+   (the acceptance, in :func:`_solve_one`'s loop, and :func:`_correct` after a null-space step).
+3. Joint weights (the paper's limit weighting (24)-(26) with a region of zero width): a joint that
+   sits at a limit while the descent direction :math:`g = J^T W_x^2 e` pushes it outward gets the
+   weight ``limit_weight`` (the paper's :math:`w_{q0l}`); every other joint has weight 1
+   (:func:`_limit_weights`).
+4. Damping that follows the error, as in Chan and Lawrence's (21) and Sugihara's
+   Levenberg-Marquardt method: :math:`\alpha = \lambda E + \alpha_0` with
+   :math:`E = \tfrac12 e^T W_x^2 e`, ``damping_gain`` :math:`\lambda` and ``damping_floor``
+   :math:`\alpha_0`. Far from the target the step is short and safe; near it
+   :math:`\alpha \to \alpha_0` and the step becomes Gauss-Newton, which converges quadratically.
+5. The step :math:`\delta q` of the paper's (17) by :func:`robustik.wdls.wdls_into` (Cholesky of the
+   6 x 6 :math:`J_w J_w^T + \alpha I`), scaled uniformly so that no joint moves more than
+   ``max_step`` [rad or m], then :math:`q \leftarrow \operatorname{clip}(q + \delta q, q_{lo},
+   q_{hi})`: a configuration outside the limits is never formed, let alone returned (written in
+   :func:`_solve_one`'s loop).
+6. Restart from a random configuration within the limits when the attempt stalls (:math:`E` has not
+   fallen by the factor ``stall_factor`` over the last ``stall_window`` iterations) or after
+   ``attempt_iters`` iterations (stall detection: :func:`_stall`; the restart: :func:`_random_q`).
 
-Secondary criterion (redundant arms)
-    With ``secondary="q0"`` or ``"mid"`` the solve goes on after it has met the tolerance: a step of
-    the general solution (18), :math:`\delta q = W_q J_w^T y + v` with
-    :math:`v = k (q_{ref} - q)` (``secondary_gain`` k), moves the arm towards :math:`q_{ref}`
-    (``q0`` or the middle of the joint ranges) mostly within the null space of J; plain steps then
-    bring the error back within the tolerance. The configuration of smallest
-    :math:`\|q - q_{ref}\|` that meets the tolerance is returned, so the secondary criterion never
-    costs a solution.
+The solve stops at the tolerance, after ``max_iter`` iterations in all (restarts included), or when
+``timeout`` [s] has passed (a monotonic clock read every 4 iterations from compiled code). On
+failure it returns the configuration of smallest :math:`E` it met (within the limits).
 
-Random streams
-    Every random configuration of target ``i`` comes from a SplitMix64 stream seeded with
-    ``(seed, i)``, with ``i`` the target's index in the whole batch (``first_index`` + its row), so a
-    batch gives the same answers whether it is solved in one call, in chunks, on several threads or
-    on a cluster. A ``timeout`` that fires makes a result depend on the machine's speed; without one
-    (the default) the results are a function of the inputs and the seed alone.
+Secondary criterion (redundant arms): with ``secondary="q0"`` or ``"mid"`` the solve goes on after it
+has met the tolerance: a step of the general solution (18), :math:`\delta q = W_q J_w^T y + v` with
+:math:`v = k (q_{ref} - q)` (``secondary_gain`` k), moves the arm towards :math:`q_{ref}` (``q0`` or
+the middle of the joint ranges) mostly within the null space of J; plain steps then bring the error
+back within the tolerance. The configuration of smallest :math:`\|q - q_{ref}\|` that meets the
+tolerance is returned, so the secondary criterion never costs a solution.
+
+Random streams: every random configuration of target ``i`` comes from a SplitMix64 stream seeded
+with ``(seed, i)``, with ``i`` the target's index in the whole batch (``first_index`` + its row), so a
+batch gives the same answers whether it is solved in one call, in chunks, on several threads or on a
+cluster. A ``timeout`` that fires makes a result depend on the machine's speed; without one (the
+default) the results are a function of the inputs and the seed alone.
 """
 
 from __future__ import annotations
@@ -198,7 +196,7 @@ def _uniform(state: npt.NDArray[np.uint64]) -> float:
 # configuration met and the solution kept (_Kept), and where the secondary criterion stands
 # (_Secondary). Each stage below is one step of the algorithm in the module docstring.
 
-Record = Any
+_Record = Any
 """A numpy record (one element of a structured array of dtype PARAMETERS or TARGET_INFO)."""
 
 # Phases of a solve: solving; a null-space step of (18) is next; correcting after one.
@@ -228,7 +226,7 @@ class _Run(NamedTuple):
 
 
 @nb.njit(cache=True, inline="always")
-def _run_of(p: Record) -> _Run:
+def _run_of(p: _Record) -> _Run:
     """The record ``p`` as scalars (kept in registers, where loads from a record would repeat)."""
     return _Run(
         p.tol_pos,
@@ -487,7 +485,7 @@ def _solve_one(
     use_start: bool,
     q_ref: FloatArray,
     use_ref: bool,
-    record: Record,
+    record: _Record,
     stream: np.uint64,
     q_out: FloatArray,
 ) -> _Answer:
