@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 
-.PHONY: demo test lint docs wheel startup bench tracking clean
+.PHONY: demo demo-page test lint docs wheel startup bench tracking clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -41,6 +41,10 @@ docs: $(VENV)/.test-installed
 # from it (tools/check_wheel.py; a few minutes: the kernels compile from an empty cache).
 wheel: $(VENV)/.test-installed
 	$(BIN)/python tools/check_wheel.py
+
+# The demo's table and verdicts as a docs page (about a minute).
+demo-page: $(VENV)/.demo-installed
+	$(BIN)/robustik demo --no-gif --out out/demo-page --markdown docs/benchmarks/demo.md
 
 # Cold and warm start-up times; writes docs/benchmarks/startup.md (a few minutes).
 startup: $(VENV)/.test-installed

@@ -29,6 +29,7 @@ nav:
       - Start-up time: benchmarks/startup.md
       - Position IK against peers: benchmarks/ik.md
       - Tracking against pink and mink: tracking.md
+      - The demo's figures: benchmarks/demo.md
       - Recorded figures: benchmarks/recorded.md
   - API reference:
       - robustik: reference/index.md

@@ -50,6 +50,8 @@ def test_benchmark_script_runs_with_the_installed_peers(tmp_path: Path) -> None:
             "1",
             "--out-dir",
             str(tmp_path),
+            "--markdown",
+            str(tmp_path / "ik.md"),
             "--robots",
             "panda",
             "ur5",
@@ -79,6 +81,9 @@ def test_benchmark_script_runs_with_the_installed_peers(tmp_path: Path) -> None:
             assert r["success"] == 1.0  # three targets each: any failure is a real regression
     if importlib.util.find_spec("matplotlib") is not None:
         assert (tmp_path / "bench_ik.png").stat().st_size > 1000
+    page = (tmp_path / "ik.md").read_text()
+    assert page.startswith("# Position IK") and "Measured on " in page and "numba " in page
+    assert page.count("| robustik |") == 3
 
 
 def test_bench_subcommand(tmp_path: Path, capsys) -> None:
