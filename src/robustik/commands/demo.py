@@ -20,7 +20,7 @@ import numpy as np
 from robustik.commands.common import add_robot_arguments, robot_from_args
 from robustik.errors import RobustikError
 
-__all__ = ["ANIMATED", "add_parser", "run"]
+__all__ = ["ANIMATED", "add_parser", "markdown_page", "run"]
 
 ANIMATED = ("wrist", "elbow", "unreachable", "limit")
 """Scenarios that get an animated GIF (ours beside Undamped)."""
