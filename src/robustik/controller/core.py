@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -172,7 +172,7 @@ def _is_real(value: object) -> bool:
 
 def _positive_finite(value: object) -> bool:
     """Whether ``value`` is a real number, finite and > 0."""
-    return _is_real(value) and math.isfinite(value) and value > 0  # type: ignore[arg-type]
+    return _is_real(value) and math.isfinite(cast(float, value)) and cast(float, value) > 0
 
 
 _GEOMETRY_SAMPLES = 5  # seeded configurations at which two models' kinematics are compared
@@ -410,8 +410,8 @@ class Controller:
         )
         self.recoveries = 0
         s[kernel.S_RATE] = self.rate_hz
-        self._st = kernel.state_views(self._state, n)
-        self._sc = kernel.scratch_views(self._scratch, n)
+        self._st: kernel.State = kernel.state_views(self._state, n)
+        self._sc: kernel.Scratch = kernel.scratch_views(self._scratch, n)
         self._pr = pr
         self._ready = False
 
@@ -485,7 +485,8 @@ class Controller:
     def q(self) -> FloatArray:
         """The current joint command (a copy)."""
         self._require_ready()
-        return self._st.q.copy()
+        q: FloatArray = self._st.q.copy()
+        return q
 
     def state(self) -> ControllerState:
         """What the controller carries from one cycle to the next (copies)."""
@@ -530,11 +531,12 @@ class Controller:
             self._reject(-flags)
         if flags & STUCK:
             self._recover(Tt)
-        return self._st.q.copy()
+        q: FloatArray = self._st.q.copy()
+        return q
 
     def _nearest_turn(self, solution: FloatArray, q: FloatArray) -> FloatArray:
         """``solution`` with each revolute joint turned by whole turns to be nearest ``q``, within limits."""
-        out = solution.copy()
+        out: FloatArray = solution.copy()
         revolute = np.array(self.robot.joint_types) != "prismatic"
         turns = np.round((q - solution) / (2.0 * math.pi))
         for k in (turns, turns - 1.0, turns + 1.0):

@@ -238,7 +238,7 @@ def score_into(
         if d < weights[2]:
             b = 1.0 - max(d, 0.0) / weights[2]
             barrier += b * b
-    return need + weights[0] * worst + weights[1] * barrier
+    return float(need + weights[0] * worst + weights[1] * barrier)
 
 
 @nb.njit(cache=True)

@@ -287,7 +287,7 @@ class LimitBarrier:
     """
 
     gain: float = 1.0
-    margin: float = math.radians(20.0)  # type: ignore[misc]
+    margin: float = math.radians(20.0)
 
     def __post_init__(self) -> None:
         from robustik.errors import InvalidParameter
@@ -326,7 +326,7 @@ class Foresight:
     turn_weight: float = 0.01
     limit_weight: float = 1.0
     limit_width: float = 0.3
-    margin: float = 0.05  # type: ignore[misc]
+    margin: float = 0.05
 
     def __post_init__(self) -> None:
         from robustik.errors import InvalidParameter

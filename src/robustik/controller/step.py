@@ -28,7 +28,8 @@ cycle's work (never read by the next), the parameters are constants.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple, TypeVar, cast
 
 import numba as nb
 import numpy as np
@@ -636,8 +637,8 @@ def _foresight_stage(
         for j in range(n):
             offset += sc.direction[j] * (st.q[j] - st.anchor[j])
             push += sc.direction[j] * barrier[j]
-        return -s[S_FORESIGHT + 6] * (offset + weights[2] * weights[2] * push)
-    return (s[S_GAIN] * target if steer else 0.0) + s[S_FORESIGHT + 4] * local
+        return float(-s[S_FORESIGHT + 6] * (offset + weights[2] * weights[2] * push))
+    return float((s[S_GAIN] * target if steer else 0.0) + s[S_FORESIGHT + 4] * local)
 
 
 _STILL_LINEAR = 0.01  # [m/s] a command slower than this (and than _STILL_ANGULAR) counts as still
@@ -655,7 +656,7 @@ def _still(sc: Scratch, pr: Params) -> bool:
     rate = pr.settings[S_RATE]
     lin = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) * rate
     ang = math.sqrt(f[3] * f[3] + f[4] * f[4] + f[5] * f[5]) * rate
-    return lin < _STILL_LINEAR and ang < _STILL_ANGULAR
+    return bool(lin < _STILL_LINEAR and ang < _STILL_ANGULAR)
 
 
 @nb.njit(cache=True, inline="always")
@@ -853,7 +854,15 @@ def _commit_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatA
 # Without the reference counting of numba's runtime (``_nrt=False``): the step allocates nothing,
 # and the counts that each view and call would otherwise take and drop cost more than the whole
 # computation (UR10, one cycle in a compiled loop: 2.4 us with them, 0.37 us without).
-@nb.njit(cache=True, _nrt=False)
+_UNCOUNTED: dict[str, Any] = {"_nrt": False}
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _compiled_uncounted(function: _F) -> _F:
+    return cast(_F, nb.njit(cache=True, **_UNCOUNTED)(function))
+
+
+@_compiled_uncounted
 def control_cycle(
     frames: FloatArray,
     Tt: FloatArray,

@@ -275,7 +275,7 @@ class SchemeBase:
         ):
             parts.append(floats[o : o + size].reshape(shape))
             o += size
-        views = SchemeViews(floats[:PARAMS], *parts, floats[o : o + work])
+        views = SchemeViews(floats[:PARAMS], parts[0], parts[1], parts[2], parts[3], floats[o : o + work])
         views.joint_state[:] = 1.0
         views.joint_state[LIMIT_DAMPING] = 0.0
         self._set("_ints", ints)

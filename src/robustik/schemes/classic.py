@@ -108,7 +108,7 @@ class NakamuraHanafusa(UnitWeightScheme):
         return ("manipulability",)
 
     def _work_size(self) -> int:
-        return self._wx.shape[0] * self.robot.n
+        return int(self._wx.shape[0] * self.robot.n)
 
     def update(
         self,
@@ -313,7 +313,7 @@ class Constant(UnitWeightScheme):
         InvalidParameter: damping < 0.
     """
 
-    damping: float = 0.01  # type: ignore[assignment]
+    damping: float = 0.01
     _kind = CONSTANT
 
     def _configure(self, params: FloatArray) -> None:
