@@ -24,6 +24,7 @@ __all__ = [
     "POSE_OK",
     "FloatArray",
     "check_pose_code",
+    "orthonormalized",
     "pose_error",
     "pose_error_into",
     "quat_to_matrix",
@@ -32,6 +33,7 @@ __all__ = [
     "roty",
     "rotz",
     "rpy_to_matrix",
+    "se3_exp",
     "so3_exp",
     "so3_log",
     "transform",
@@ -284,6 +286,48 @@ def so3_exp(rotvec: npt.ArrayLike) -> FloatArray:
     else:
         R = np.eye(3) + math.sin(theta) / theta * K + (1 - math.cos(theta)) / theta**2 * K @ K
     return R
+
+
+def se3_exp(twist: npt.ArrayLike) -> FloatArray:
+    """The rigid motion (4, 4) of a twist ``[v; w]`` held for unit time: the exponential of se(3).
+
+    ``T exp(xi)`` moves a pose by a twist given in its own frame (v the velocity of its origin in
+    its axes, w its angular velocity); ``exp(xi) T`` by one given in the base frame (v the velocity
+    of the point at the base origin).
+    """
+    xi = np.asarray(twist, dtype=float)
+    if xi.shape != (6,):
+        raise InvalidInput(f"a twist has shape (6,), got {xi.shape}")
+    v, w = xi[:3], xi[3:]
+    theta = float(np.linalg.norm(w))
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    K2 = K @ K
+    if theta < 1e-4:  # series, exact to rounding at this size
+        t2 = theta * theta
+        a, b, c = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
+    else:
+        a = math.sin(theta) / theta
+        b = (1.0 - math.cos(theta)) / theta**2
+        c = (theta - math.sin(theta)) / theta**3
+    T = np.eye(4)
+    T[:3, :3] += a * K + b * K2
+    T[:3, 3] = (np.eye(3) + b * K + c * K2) @ v
+    return T
+
+
+def orthonormalized(T: npt.ArrayLike) -> FloatArray:
+    """The pose ``T`` (4, 4) with its rotation block made orthonormal again (Gram-Schmidt on x, y).
+
+    For poses built by many products, whose rounding would otherwise accumulate.
+    """
+    out = np.array(T, dtype=float)
+    x = out[:3, 0] / np.linalg.norm(out[:3, 0])
+    y = out[:3, 1] - (x @ out[:3, 1]) * x
+    y /= np.linalg.norm(y)
+    out[:3, 0], out[:3, 1] = x, y
+    out[:3, 2] = np.array([x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2], x[0] * y[1] - x[1] * y[0]])
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
 
 
 def rotation_angle(R: npt.ArrayLike) -> FloatArray:

@@ -33,6 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from robustik.controller import step as kernel
+from robustik.controller.bounds import step_bounds_into
 from robustik.controller.foresight import P_BEST_SCORE as PROBE_BEST
 from robustik.controller.foresight import P_NEAR as PROBE_NEAR
 from robustik.controller.redundancy import NO_OBJECTIVE, Foresight, Objective
@@ -48,11 +49,12 @@ from robustik.controller.step import (
     TASK_BOUNDED,
     control_cycle,
 )
-from robustik.controller.task import MESSAGES, NONFINITE_STATE
+from robustik.controller.task import MESSAGES, NONFINITE_STATE, check_command
 from robustik.errors import InvalidInput, InvalidParameter
 from robustik.model import Robot
+from robustik.model.kinematics import chain_single
 from robustik.schemes import Paper, Scheme, SingularValues
-from robustik.spatial import FloatArray
+from robustik.spatial import FloatArray, orthonormalized, se3_exp, so3_exp
 
 __all__ = [
     "ACCEL_LIMITED",
@@ -64,6 +66,7 @@ __all__ = [
     "SOLVER_FLOOR",
     "SPEED_LIMITED",
     "STUCK",
+    "SYNC_TOLERANCE",
     "TASK_BOUNDED",
     "Controller",
     "ControllerState",
@@ -91,6 +94,10 @@ _SCALED_TIP_SPEEDS = (1.0, 2.0)
 _VELOCITY_TIME = 0.1  # [s] the time constant of the command velocity's estimate
 _RECOVERY_ATTEMPTS = 6  # position-IK solves (different restarts) when the arm is stuck
 
+SYNC_TOLERANCE = 0.02
+"""[rad or m] How far outside its limits :meth:`Controller.sync` accepts a measured joint: encoder
+noise and a servo's overshoot at a limit, not a configuration the arm should be in."""
+
 
 @dataclass(frozen=True)
 class StepRecord:
@@ -100,7 +107,7 @@ class StepRecord:
         q: (n,) the joint command sent [rad or m].
         dq: (n,) the step applied.
         dq_requested: (n,) the solve's step before the guard.
-        dx: (6,) the bounded task step that was solved for.
+        dx: (6,) the bounded task step that was solved for (in the task frame; 0 in free rows).
         error: (6,) the full pose error before the step, ``[p* - p; log(R* R^T)]``.
         pos_error: Norm of the position error before the step [m].
         rot_error: Norm of the rotation error before the step [rad].
@@ -118,6 +125,8 @@ class StepRecord:
         task_bounded: Whether the task step was shortened: by the task-speed bounds (command far
             or unreachable) or by the correction's budget or braking.
         refined: Newton steps added within the cycle.
+        task_mask: (6,) the row weights of the step's task (0: a row it left free).
+        task_error: (6,) the error in the task's frame, zeros in the rows it left free.
     """
 
     q: FloatArray
@@ -138,6 +147,8 @@ class StepRecord:
     limit_clamped: bool
     task_bounded: bool
     refined: int
+    task_mask: FloatArray
+    task_error: FloatArray
 
 
 @dataclass(frozen=True)
@@ -198,7 +209,9 @@ def _same_geometry(a: Robot, b: Robot) -> bool:
     return bool(np.allclose(Ta, Tb, rtol=0.0, atol=tol) and np.allclose(Ja, Jb, rtol=0.0, atol=tol))
 
 
-def default_scheme(robot: Robot) -> Scheme:
+def default_scheme(
+    robot: Robot, *, task_mask: npt.ArrayLike | None = None, frames: FloatArray | None = None
+) -> Scheme:
     """The controller's default scheme: damping for conditioning only (the bounds do the limiting).
 
     :meth:`SingularValues.conditioning <robustik.schemes.SingularValues.conditioning>`, for every
@@ -206,9 +219,21 @@ def default_scheme(robot: Robot) -> Scheme:
     those that a robot's hand-derived regions leave out. (:meth:`Paper.conditioning
     <robustik.schemes.Paper.conditioning>`, the paper's geometric regions narrowed to the same
     criterion, did as well on the Puma 560 and missed a singularity of the UR5 that its regions do
-    not describe: ``docs/method.md``.)
+    not describe: ``docs/method.md``.) With a task mask, or another controlled frame than the tip
+    (``frames``), the edge is set from the singular values of that task.
     """
-    return SingularValues.conditioning(robot)
+    return SingularValues.conditioning(robot, task_mask=task_mask, frames=frames)
+
+
+def _task_mask(value: npt.ArrayLike, error: type[Exception]) -> FloatArray:
+    """(6,) row weights from ``value``: finite, >= 0, one > 0 (bools count as 0 and 1)."""
+    try:
+        mask = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise error(f"the task mask must be 6 numbers, got {value!r}: {exc}") from None
+    if mask.shape != (6,) or not np.all(np.isfinite(mask)) or np.any(mask < 0.0) or not np.any(mask > 0.0):
+        raise error(f"the task mask must be 6 finite weights >= 0, one of them > 0, got {value!r}")
+    return mask
 
 
 def _joint_values(value: npt.ArrayLike, n: int, what: str) -> FloatArray:
@@ -271,10 +296,20 @@ class Controller:
             (default, towards the configuration of the last reset),
             :class:`~robustik.controller.redundancy.MidRange`,
             :class:`~robustik.controller.redundancy.LimitBarrier`, or ``None``.
+        task_mask: (6,) the task's row weights, position rows first: 1 (or any weight > 0) keeps a
+            row in the task, 0 leaves the arm free along it (position only: ``(1, 1, 1, 0, 0, 0)``;
+            with ``task_frame="tool"``, position and the tool's z axis, roll free:
+            ``(1, 1, 1, 1, 1, 0)``). Default all six. A step may pass its own (:meth:`step`).
+        task_frame: ``"base"`` (default): the rows are the base frame's axes; ``"tool"``: those of
+            the controlled frame's pose now (its linear and angular velocity in its own axes).
+        link: The controlled frame: a link of ``robot.links`` (default the tip, tool included),
+            times ``link_offset``; the joints after it move nothing of it.
+        link_offset: (4, 4) a rigid transform after ``link`` (default the identity).
 
     Raises:
         InvalidParameter: a rate, speed, acceleration, bound or brake time that is not finite and
-            > 0, ``refine < 0``, a scheme built for another robot, an unknown ``solve``.
+            > 0, ``refine < 0``, a scheme built for another robot, an unknown ``solve``, a mask that
+            is not six finite weights >= 0 with one > 0, an unknown ``task_frame`` or ``link``.
     """
 
     def __init__(
@@ -293,6 +328,10 @@ class Controller:
         solve: Literal["bounded", "scaled"] = "bounded",
         recovery_time: float | None = 0.1,  # [s]
         redundancy: Objective | None = DEFAULT_REDUNDANCY,
+        task_mask: npt.ArrayLike | None = None,
+        task_frame: Literal["base", "tool"] = "base",
+        link: str | None = None,
+        link_offset: npt.ArrayLike | None = None,
     ) -> None:
         for name, value in (
             ("rate_hz", rate_hz),
@@ -313,8 +352,23 @@ class Controller:
             raise InvalidParameter(f"solve must be 'bounded' or 'scaled', got {solve!r}")
         if redundancy is not None and not hasattr(redundancy, "kind"):
             raise InvalidParameter(f"redundancy must be an objective or None, got {redundancy!r}")
+        if task_frame not in ("base", "tool"):
+            raise InvalidParameter(f"task_frame must be 'base' or 'tool', got {task_frame!r}")
+        mask = np.ones(6) if task_mask is None else _task_mask(task_mask, InvalidParameter)
         self.robot = robot
-        self.scheme: Scheme = default_scheme(robot) if scheme is None else scheme
+        if link is None and link_offset is None:
+            frames = robot._frames
+        else:
+            frames = robot.link_chain(robot.links[-1] if link is None else link, link_offset)
+        self.task_mask = mask
+        self.task_mask.setflags(write=False)
+        self.task_frame = task_frame
+        self.link = link
+        self.scheme: Scheme = (
+            default_scheme(robot, task_mask=mask, frames=None if frames is robot._frames else frames)
+            if scheme is None
+            else scheme
+        )
         if not _same_geometry(self.scheme.robot, robot):
             raise InvalidParameter(
                 f"the scheme was built for another robot ({self.scheme.robot.name!r}, whose joints, "
@@ -352,7 +406,7 @@ class Controller:
         self.refine = int(refine)
         self.solve = solve
         self.redundancy = redundancy
-        self._frames = robot._frames
+        self._frames = frames
         self._kernel = self.scheme.kernel  # type: ignore[attr-defined]
         self._callables = isinstance(self.scheme, Paper) and bool(self.scheme.callables)
         # The buffers of the compiled step, and their named views.
@@ -367,6 +421,8 @@ class Controller:
         pr.max_change[:] = accel * self.dt * self.dt
         pr.wx[:] = wx
         pr.ones[:] = 1.0
+        pr.mask[:] = mask
+        self._mask_overridden = False
         revolute = np.array(robot.joint_types) != "prismatic"
         if max_linear_speed is None:
             max_linear_speed = (
@@ -410,6 +466,14 @@ class Controller:
         )
         self.recoveries = 0
         s[kernel.S_RATE] = self.rate_hz
+        s[kernel.S_TASK_FRAME] = 1.0 if task_frame == "tool" else 0.0
+        # Recovery's position IK solves for the tip's full pose only.
+        self._full_task = bool(np.all(mask > 0.0)) and frames is robot._frames
+        self._command = np.eye(4)  # the commanded pose of step_twist and the clutch
+        self._has_command = False
+        self._engaged = True
+        self._anchor: tuple[FloatArray, FloatArray] | None = None  # the clutch's (device, command)
+        self._reanchor = False
         self._st: kernel.State = kernel.state_views(self._state, n)
         self._sc: kernel.Scratch = kernel.scratch_views(self._scratch, n)
         self._pr = pr
@@ -467,6 +531,9 @@ class Controller:
         self._st.posture[:] = q
         self._st.anchor[:] = q
         self._sc.out[:] = 0.0
+        self._pr.mask[:] = self.task_mask
+        self._mask_overridden = False
+        self._engaged, self._anchor, self._reanchor = True, None, False
         self._ready = True
 
     def _joint_vector(self, value: npt.ArrayLike, name: str) -> FloatArray:
@@ -510,29 +577,237 @@ class Controller:
 
     # --- the step ---------------------------------------------------------------------------
 
-    def step(self, target_pose: npt.ArrayLike) -> FloatArray:
+    def step(self, target_pose: npt.ArrayLike, *, mask: npt.ArrayLike | None = None) -> FloatArray:
         """One control cycle towards ``target_pose`` (4, 4); returns the next joint command (a copy).
 
+        Args:
+            target_pose: The commanded pose of the controlled frame in the base frame. While the
+                clutch is disengaged it is ignored (the last command is held); after the clutch
+                has been used, it is the device's pose, applied relative to where it was when the
+                clutch engaged (:meth:`clutch`).
+            mask: (6,) the task's row weights for this command only (see ``task_mask``); default
+                the controller's.
+
         Raises:
-            InvalidInput: a command that is not a finite rigid transform; the state is unchanged.
+            InvalidInput: a command that is not a finite rigid transform, or a bad mask; the state
+                is unchanged.
         """
+        self._cycle(target_pose, mask)
+        q: FloatArray = self._st.q.copy()
+        return q
+
+    def step_into(
+        self,
+        target_pose: npt.ArrayLike,
+        out: FloatArray,
+        velocity: FloatArray | None = None,
+        *,
+        mask: npt.ArrayLike | None = None,
+    ) -> None:
+        """:meth:`step` into buffers the caller owns; allocates no array.
+
+        The joint command goes into ``out`` (n,), and the joint velocity command ``dq / dt`` into
+        ``velocity`` (n,) when it is given.
+
+        Raises:
+            InvalidInput: as :meth:`step`, or an ``out`` or ``velocity`` that is not a writable
+                float64 array of shape (n,).
+        """
+        n = self.robot.n
+        for name, buf in (("out", out), ("velocity", velocity)):
+            if buf is not None and not (
+                type(buf) is np.ndarray and buf.dtype is _F64 and buf.shape == (n,) and buf.flags.writeable
+            ):
+                raise InvalidInput(f"{name} must be a writable float64 array of shape ({n},)")
+        self._cycle(target_pose, mask)
+        np.copyto(out, self._st.q)
+        if velocity is not None:
+            np.multiply(self._st.dq, self.rate_hz, out=velocity)
+
+    def _cycle(self, target_pose: npt.ArrayLike, mask: npt.ArrayLike | None) -> None:
         if not self._ready:
             self._require_ready()
         Tt = target_pose
         # A C-contiguous float64 array with 4 columns has strides (32, 8) (cheaper than .flags).
         if not (type(Tt) is np.ndarray and Tt.dtype is _F64 and Tt.strides == (32, 8)):
             Tt = self._coerce(target_pose)
+        if not self._engaged or self._anchor is not None or self._reanchor:
+            Tt = self._clutched(Tt)
+        if mask is not None:
+            self._pr.mask[:] = _task_mask(mask, InvalidInput)
+            self._mask_overridden = True
+        elif self._mask_overridden:
+            self._pr.mask[:] = self.task_mask
+            self._mask_overridden = False
         if self._callables:
             self.scheme.set_callable_distances(self._st.q)  # type: ignore[attr-defined]
         flags = control_cycle(
             self._frames, Tt, self._state, self._scratch, self._iscratch, self._params, *self._kernel
         )
         if flags < 0:
+            if mask is not None:  # a rejected command changes nothing
+                self._pr.mask[:] = self.task_mask
+                self._mask_overridden = False
             self._reject(-flags)
-        if flags & STUCK:
+        if flags & STUCK and self._full_task and not self._mask_overridden:
             self._recover(Tt)
-        q: FloatArray = self._st.q.copy()
-        return q
+
+    @property
+    def velocity(self) -> FloatArray:
+        """(n,) the last joint velocity command, ``dq / dt`` [rad/s or m/s] (a copy)."""
+        self._require_ready()
+        v: FloatArray = self._st.dq * self.rate_hz
+        return v
+
+    # --- other inputs -------------------------------------------------------------------------
+
+    def commanded_pose(self) -> FloatArray:
+        """(4, 4) the last commanded pose, or the controlled frame's pose at q before the first command."""
+        self._require_ready()
+        if self._st.memory[kernel.M_HAS_COMMAND] != 0.0:
+            T: FloatArray = self._st.command.copy()
+            return T
+        T = np.empty((4, 4))
+        chain_single(self._frames, self._st.q, T, self.robot._no_j, self.robot._no_a)
+        return T
+
+    def step_twist(
+        self,
+        twist: npt.ArrayLike,
+        frame: Literal["tool", "base", "aligned"] = "tool",
+        *,
+        mask: npt.ArrayLike | None = None,
+    ) -> FloatArray:
+        """One cycle with the commanded pose moved by a twist held over dt; returns the joint command.
+
+        The twist ``[v; w]`` (6,) [m/s; rad/s] integrates on the *commanded* pose, not the arm's, so
+        no integration error accumulates: ``T <- T exp(xi dt)`` in the ``"tool"`` frame (v the tool
+        origin's velocity in the tool's axes, w its angular velocity in them); ``T <- exp(xi dt) T``
+        in the ``"base"`` frame (a spatial twist: v is the velocity of the point at the base
+        origin); ``"aligned"``: v the tool origin's velocity and w its angular velocity, both in the
+        base axes (``p <- p + v dt``, ``R <- exp(w dt) R``), as a spacemouse is usually read.
+        The first command starts from the controlled frame's pose at q. While the clutch is
+        disengaged the twist is ignored.
+
+        Raises:
+            InvalidInput: a twist that is not six finite numbers, an unknown frame, a bad mask.
+        """
+        try:
+            xi = np.array(twist, dtype=float).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput(f"the twist must be 6 numbers: {exc}") from None
+        if xi.shape != (6,) or not np.all(np.isfinite(xi)):
+            raise InvalidInput(f"the twist must be 6 finite numbers, got {twist!r}")
+        if frame not in ("tool", "base", "aligned"):
+            raise InvalidInput(f"frame must be 'tool', 'base' or 'aligned', got {frame!r}")
+        T = self.commanded_pose()
+        if self._engaged:
+            step = xi * self.dt
+            if frame == "tool":
+                T = T @ se3_exp(step)
+            elif frame == "base":
+                T = se3_exp(step) @ T
+            else:
+                T[:3, :3] = so3_exp(step[3:]) @ T[:3, :3]
+                T[:3, 3] += step[:3]
+            T = orthonormalized(T)
+        engaged, anchor = self._engaged, self._anchor
+        self._engaged, self._anchor = True, None  # the twist's pose is the command itself
+        try:
+            return self.step(T, mask=mask)
+        finally:
+            self._engaged, self._anchor = engaged, anchor
+
+    def clutch(self, engaged: bool) -> None:
+        """Disengage (``False``) or engage (``True``) the master: the operator's re-anchoring.
+
+        While disengaged, :meth:`step` and :meth:`step_twist` hold the last commanded pose (the arm
+        settles on it) and their commands are ignored. On engaging, the next :meth:`step` takes the
+        device's pose then as its anchor: from there on the command is the held pose moved by the
+        device's motion since, its translation in the base frame and its rotation about the
+        controlled frame's origin in the base axes (``p = p_held + p_dev - p_dev0``,
+        ``R = R_dev R_dev0^T R_held``), so the arm resumes without a jump.
+        """
+        self._require_ready()
+        engaged = bool(engaged)
+        if engaged and not self._engaged:
+            self._anchor = None
+            self._reanchor = True
+        self._engaged = engaged
+
+    def _clutched(self, device: FloatArray) -> FloatArray:
+        held = self.commanded_pose()
+        if not self._engaged:
+            return held
+        if self._reanchor:
+            code = check_command(device)
+            if code != 0:
+                self._reject(code)
+            self._anchor = (device.copy(), held)
+            self._reanchor = False
+        assert self._anchor is not None
+        dev0, held0 = self._anchor
+        T = np.eye(4)
+        T[:3, :3] = device[:3, :3] @ dev0[:3, :3].T @ held0[:3, :3]
+        T[:3, 3] = held0[:3, 3] + device[:3, 3] - dev0[:3, 3]
+        return orthonormalized(T)
+
+    def sync(self, q_measured: npt.ArrayLike, *, tolerance: float = SYNC_TOLERANCE) -> None:
+        """Re-seed from the arm's measured joints, keeping the scheme's and the step's state.
+
+        The command becomes ``q_measured``; the previous step (the acceleration bound), the
+        scheme's ramps, the last command and the foresight's memory are kept, so the next step
+        moves from the measured joints by at most one bounded step towards the command. A joint up
+        to ``tolerance`` outside its limits is accepted (it is the arm's truth): the next command
+        brings it back inside.
+
+        Raises:
+            InvalidInput: wrong shape, NaN or inf, or further than ``tolerance`` outside the limits.
+        """
+        self._require_ready()
+        q = self._joint_vector(q_measured, "q_measured")
+        if not (_is_real(tolerance) and tolerance >= 0.0 and math.isfinite(tolerance)):
+            raise InvalidInput(f"tolerance must be finite and >= 0, got {tolerance!r}")
+        out = (q < self.robot.lower - tolerance) | (q > self.robot.upper + tolerance)
+        if np.any(out):
+            bad = [self.robot.joint_names[i] for i in np.flatnonzero(out)]
+            raise InvalidInput(f"q_measured is more than {tolerance} outside the joint limits at {bad}")
+        self._st.q[:] = q
+        self._st.memory[kernel.M_LEFT_ERROR] = 1.0  # the command may be off: split the correction
+        self._st.memory[M_RECOVERING] = 0.0
+
+    def hold(self) -> FloatArray:
+        """One cycle that brings the arm to rest within the acceleration limits; returns the command.
+
+        Every joint's step shrinks by the same factor, the largest one that keeps each within its
+        acceleration bound (so the motion keeps its direction as it slows), then within its step
+        interval (the braking bound keeps it inside the limits). The command pose is then the
+        controlled frame's pose where the arm stops (:meth:`commanded_pose`).
+        """
+        self._require_ready()
+        st, sc, pr = self._st, self._sc, self._pr
+        step_bounds_into(st.q, st.dq, pr.lower, pr.upper, pr.max_step, pr.max_change, sc.lo, sc.hi)
+        speed = np.abs(st.dq)
+        moving = speed > 0.0
+        factor = 1.0
+        if np.any(moving):
+            factor = float(np.min(np.maximum(speed[moving] - pr.max_change[moving], 0.0) / speed[moving]))
+        dq = np.clip(factor * st.dq, sc.lo, sc.hi)
+        q = np.clip(st.q + dq, pr.lower, pr.upper)
+        dq = q - st.q
+        st.q[:] = q
+        st.dq[:] = dq
+        st.dq_requested[:] = dq
+        sc.dq[:] = dq
+        sc.out[kernel.O_FLAGS] = HELD
+        T = np.empty((4, 4))
+        chain_single(self._frames, st.q, T, self.robot._no_j, self.robot._no_a)
+        st.command[:] = T
+        st.memory[kernel.M_HAS_COMMAND] = 1.0
+        st.memory[kernel.M_LEFT_ERROR] = 1.0
+        st.velocity[:] = 0.0
+        out: FloatArray = q.copy()
+        return out
 
     def _nearest_turn(self, solution: FloatArray, q: FloatArray) -> FloatArray:
         """``solution`` with each revolute joint turned by whole turns to be nearest ``q``, within limits."""
@@ -613,6 +888,8 @@ class Controller:
             limit_clamped=bool(flags & LIMIT_CLAMPED),
             task_bounded=bool(flags & TASK_BOUNDED),
             refined=int(sc.out[kernel.O_REFINED]),
+            task_mask=self._pr.mask.copy(),
+            task_error=sc.et.copy(),
         )
 
     @property

@@ -66,8 +66,14 @@ from robustik.controller.task import (
     budget_and_brake,
     check_command,
     command_motion_into,
+    from_task_frame_into,
+    pack_jacobian_into,
+    pack_rows_into,
     reference_into,
+    task_rows_into,
     task_step,
+    to_task_frame_into,
+    unpack_rows_into,
 )
 from robustik.model.kinematics import _chain
 from robustik.schemes.equations import JOINT_WEIGHT
@@ -125,6 +131,7 @@ _BY_ACCELERATION = 2
 _BY_LIMIT = 3
 
 _REFINE_TOL = 1e-14  # stop refining below this pose error [m or rad]
+_ROUNDING_STEP = 1e-12  # of a joint's speed bound: rounding at the end of its interval
 
 # --- settings: constants of the controller, by slot --------------------------------------------
 S_MAX_POS = 0  # [m] the task step's position bound per cycle
@@ -140,6 +147,7 @@ S_VELOCITY_FILTER = 9  # dt / tau of the command velocity's low-pass filter
 S_RATE = 10  # [Hz] the control rate, 1 / dt
 S_FORESIGHT = 11  # foresight: gamma, lambda, D, margin, slope gain * dt, mu, recovery gain * dt
 S_STUCK_STEPS = 18  # cycles without progress, held at a limit, before STUCK (0: never)
+S_TASK_FRAME = 19  # 1: the task's rows in the frame of the controlled link's pose now; 0: the base's
 SETTINGS = 20
 """Entries of ``Params.settings``."""
 
@@ -152,6 +160,7 @@ O_SOLVES = 4
 O_NULL = 5
 O_HERE = 6  # the foresight's score of the current configuration
 O_BEST = 7  # the best point's distance along the self-motion
+O_ROWS = 8  # k, the task's active rows
 O_WEIGHTS = 10  # (4,) the probe's weights (scratch)
 OUT = 14
 
@@ -233,6 +242,21 @@ class Scratch(NamedTuple):
     J2: FloatArray
     unit: FloatArray  # (n,)
     foresight_work: FloatArray
+    # The task's k active rows, packed (first k rows or entries; see robustik.controller.task):
+    Jt: FloatArray  # (6, n) the task Jacobian (in the task frame)
+    J2t: FloatArray  # (6, n) that of the foresight's configuration
+    wk: FloatArray  # (6,) the rows' weights
+    ek: FloatArray  # (6,) the task error
+    dxk: FloatArray  # (6,) the task step
+    fbk: FloatArray  # (6,) the bounded command motion
+    vk: FloatArray  # (6,) the command's velocity estimate in the task frame
+    v2k: FloatArray  # (6,) the same at the foresight's configuration
+    e2k: FloatArray  # (6,) the refinement's error
+    rows: FloatArray  # (6,) the rows' indices among the six
+    # Six-entry vectors in the task frame, zeros in the inactive rows:
+    et: FloatArray  # (6,) the task error
+    ft: FloatArray  # (6,) the command's motion
+    dxb: FloatArray  # (6,) the task step in the base frame (the reference pose)
 
 
 class Params(NamedTuple):
@@ -245,6 +269,10 @@ class Params(NamedTuple):
     wx: FloatArray  # (6,) task weights
     settings: FloatArray  # (SETTINGS,)
     ones: FloatArray  # (n,) ones
+    mask: FloatArray  # (6,) the task's row weights (0: not part of the task)
+
+
+_TASK_VECTORS = 11  # the six-entry vectors of the task at the end of the scratch
 
 
 def state_size(n: int) -> int:
@@ -255,12 +283,12 @@ def state_size(n: int) -> int:
 def scratch_size(n: int) -> int:
     """Length of the scratch buffer for n joints."""
     work = wdls_work_size(6, n) + lsq_work_size(6, n) + null_work_size(6, n) + foresight_work_size(n)
-    return 16 * 3 + 6 * n * 4 + 6 * 6 + 15 * n + OUT + work
+    return 16 * 3 + 6 * n * 4 + 6 * 6 + 15 * n + OUT + work + 12 * n + _TASK_VECTORS * 6
 
 
 def params_size(n: int) -> int:
     """Length of the parameter buffer for n joints."""
-    return 5 * n + 6 + SETTINGS
+    return 5 * n + 12 + SETTINGS
 
 
 def int_scratch_size(n: int) -> int:
@@ -333,11 +361,18 @@ def scratch_views(buffer: FloatArray, n: int) -> Scratch:
     lsq_work = buffer[o + w1 : o + w1 + w2]
     w3 = null_work_size(6, n)
     null_work = buffer[o + w1 + w2 : o + w1 + w2 + w3]
-    foresight_work = buffer[o + w1 + w2 + w3 : o + w1 + w2 + w3 + foresight_work_size(n)]
+    w4 = foresight_work_size(n)
+    foresight_work = buffer[o + w1 + w2 + w3 : o + w1 + w2 + w3 + w4]
+    o += w1 + w2 + w3 + w4
+    Jt = buffer[o : o + 6 * n].reshape((6, n))
+    J2t = buffer[o + 6 * n : o + 12 * n].reshape((6, n))
+    o += 12 * n
+    t = buffer[o : o + _TASK_VECTORS * 6].reshape((_TASK_VECTORS, 6))
     return Scratch(
         T, J, A, e, f, fb, dx, vecs[0], vecs[1], vecs[2], vecs[3], vecs[4], vecs[5], vecs[6], vecs[7],
         vecs[8], G, b, vecs[9], vecs[10], vecs[11], Tr, e2, out, wdls_work, lsq_work, null_work,
         vecs[12], T2, J2, vecs[13], foresight_work,
+        Jt, J2t, t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], t[9], t[10],
     )  # fmt: skip
 
 
@@ -348,6 +383,7 @@ def params_views(buffer: FloatArray, n: int) -> Params:
         buffer[:n], buffer[n : 2 * n], buffer[2 * n : 3 * n], buffer[3 * n : 4 * n],
         buffer[4 * n : 4 * n + 6], buffer[4 * n + 6 : 4 * n + 6 + SETTINGS],
         buffer[4 * n + 6 + SETTINGS : 5 * n + 6 + SETTINGS],
+        buffer[5 * n + 6 + SETTINGS : 5 * n + 12 + SETTINGS],
     )  # fmt: skip
 
 
@@ -356,15 +392,32 @@ def params_views(buffer: FloatArray, n: int) -> Params:
 
 @nb.njit(cache=True, inline="always")
 def _task_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params) -> int:
-    """Pose error, command motion, velocity estimate, task step; the flags so far."""
+    """Pose error, command motion, the task's rows, task step; the flags so far.
+
+    ``sc.e`` and ``sc.f`` are the full pose error and the command's motion in the base frame;
+    ``sc.et``, ``sc.ft``, ``sc.fb`` and ``sc.dx`` the same in the task frame with zeros in the
+    inactive rows; the k active rows (``sc.out[O_ROWS]``) are packed into ``sc.Jt``, ``sc.wk``,
+    ``sc.ek``, ``sc.dxk``, ``sc.fbk`` and ``sc.vk`` (the command's velocity estimate).
+    """
     pose_error_into(Tt, sc.T, sc.e)
     has = st.memory[M_HAS_COMMAND] != 0.0
     command_motion_into(Tt, st.command, has, sc.f)
     s = pr.settings
+    tool = s[S_TASK_FRAME] != 0.0
+    k = task_rows_into(pr.mask, pr.wx, sc.rows, sc.wk)
+    sc.out[O_ROWS] = k
+    to_task_frame_into(sc.T, tool, pr.mask, sc.e, sc.et)
+    to_task_frame_into(sc.T, tool, pr.mask, sc.f, sc.ft)
     shortened, split = task_step(
-        sc.e, sc.f, st.memory[M_LEFT_ERROR] != 0.0, s[S_MAX_POS], s[S_MAX_ROT], sc.fb, sc.dx
+        sc.et, sc.ft, st.memory[M_LEFT_ERROR] != 0.0, s[S_MAX_POS], s[S_MAX_ROT], sc.fb, sc.dx
     )
     sc.out[O_SPLIT] = 1.0 if split else 0.0
+    pack_jacobian_into(sc.T, tool, sc.J, sc.rows, k, sc.Jt)
+    pack_rows_into(sc.et, sc.rows, k, sc.ek)
+    pack_rows_into(sc.dx, sc.rows, k, sc.dxk)
+    pack_rows_into(sc.fb, sc.rows, k, sc.fbk)
+    to_task_frame_into(sc.T, tool, pr.mask, st.velocity, sc.e2)  # (e2: scratch until the refinement)
+    pack_rows_into(sc.e2, sc.rows, k, sc.vk)
     return TASK_BOUNDED if shortened else 0
 
 
@@ -390,7 +443,9 @@ def _unbounded_solve(sc: Scratch, pr: Params, wq: FloatArray, damping: float, st
     """(17) without bounds into ``sc.dq_requested``, the correction budgeted and braked; flags."""
     flags = 0
     n = wq.shape[0]
-    code = wdls_into(sc.J, sc.dx, pr.wx, wq, damping, sc.extra, False, sc.dq_requested, sc.wdls_work)
+    k = int(sc.out[O_ROWS])
+    Jk, wk, dxk = sc.Jt[:k], sc.wk[:k], sc.dxk[:k]
+    code = wdls_into(Jk, dxk, wk, wq, damping, sc.extra, False, sc.dq_requested, sc.wdls_work)
     if code < 0:
         for i in range(n):
             sc.dq_requested[i] = math.nan
@@ -407,11 +462,14 @@ def _unbounded_solve(sc: Scratch, pr: Params, wq: FloatArray, damping: float, st
             over = True
     if over:
         if not split:  # the command's motion, bounded, for the budget to leave alone
-            bounded_motion_into(sc.f, sc.fb, s[S_MAX_POS], s[S_MAX_ROT])
+            bounded_motion_into(sc.ft, sc.fb, s[S_MAX_POS], s[S_MAX_ROT])
+            pack_rows_into(sc.fb, sc.rows, k, sc.fbk)
         if budget_and_brake(
-            sc.e, sc.dx, sc.fb, sc.dq_f, pr.wx, wq, sc.dq_requested, pr.max_step, sc.wdls_work, budget, brake
-        ):
+            sc.ek[:k], dxk, sc.fbk[:k], sc.dq_f, wk, wq, sc.dq_requested, pr.max_step, sc.wdls_work,
+            budget, brake,
+        ):  # fmt: skip
             flags |= TASK_BOUNDED
+            unpack_rows_into(dxk, sc.rows, k, sc.dx)
     return flags
 
 
@@ -433,17 +491,18 @@ def _bounded_solve(
     solution (which would ask the joints for that motion's change within one cycle).
     """
     n = wq.shape[0]
-    for i in range(6):
-        w = pr.wx[i]
-        s = sc.dx[i]
+    k = int(sc.out[O_ROWS])
+    for i in range(k):
+        w = sc.wk[i]
+        s = sc.dxk[i]
         for j in range(n):
-            sc.G[i, j] = w * sc.J[i, j] * wq[j]
-            s -= sc.J[i, j] * wq[j] * reference[j]
+            sc.G[i, j] = w * sc.Jt[i, j] * wq[j]
+            s -= sc.Jt[i, j] * wq[j] * reference[j]
         sc.b[i] = w * s
     for j in range(n):
         sc.zlo[j] = sc.lo[j] / wq[j] - reference[j]
         sc.zhi[j] = sc.hi[j] / wq[j] - reference[j]
-    solves = bounded_lsq_into(sc.G, sc.b, damping, sc.zlo, sc.zhi, sc.z, state, index, sc.lsq_work)
+    solves = bounded_lsq_into(sc.G[:k], sc.b[:k], damping, sc.zlo, sc.zhi, sc.z, state, index, sc.lsq_work)
     sc.out[O_SOLVES] = solves
     for j in range(n):
         sc.z[j] += reference[j]
@@ -469,24 +528,27 @@ def _self_motion_stage(
     continuous from cycle to cycle (foresight only; zero otherwise).
     """
     n = wq.shape[0]
+    k = int(sc.out[O_ROWS])
     for j in range(n):
         sc.dq_f[j] = 0.0
         sc.direction[j] = 0.0
     if not redundant:
         return
     if int(pr.settings[S_OBJECTIVE]) != FORESIGHT:
-        for i in range(6):
+        for i in range(k):
             for j in range(n):
-                sc.G[i, j] = pr.wx[i] * sc.J[i, j] * wq[j]
+                sc.G[i, j] = sc.wk[i] * sc.Jt[i, j] * wq[j]
         for j in range(n):
             sc.unit[j] = st.dq[j] / wq[j]
-        project_null_into(sc.G, every, sc.unit, sc.dq_f, index, sc.null_work)
+        project_null_into(sc.G[:k], every, sc.unit, sc.dq_f, index, sc.null_work)
         return
     # Foresight: the direction and the previous step's part along the null space, on one factor.
-    found = null_direction_into(sc.J, pr.wx, wq, st.direction, sc.direction, sc.unit, sc.foresight_work)
+    found = null_direction_into(
+        sc.Jt[:k], sc.wk[:k], wq, st.direction, sc.direction, sc.unit, sc.foresight_work
+    )
     for j in range(n):
         sc.unit[j] = st.dq[j] / wq[j]
-    project_factored(6, n, sc.foresight_work, sc.unit, sc.dq_f)
+    project_factored(k, n, sc.foresight_work, sc.unit, sc.dq_f)
     if not found:
         for j in range(n):
             sc.direction[j] = 0.0
@@ -524,7 +586,8 @@ def _redundancy_stage(
     kind = int(s[S_OBJECTIVE])
     sc.out[O_NULL] = 0.0
     n = wq.shape[0]
-    if kind == NO_OBJECTIVE or n <= 6:
+    k = int(sc.out[O_ROWS])
+    if kind == NO_OBJECTIVE or n <= k:
         return
     u = sc.grad  # (n,) the wanted self-motion, scaled variables
     if kind == FORESIGHT:
@@ -535,7 +598,7 @@ def _redundancy_stage(
         objective_gradient_into(kind, st.q, st.posture, pr.lower, pr.upper, s[S_MARGIN], sc.candidate)
         for j in range(n):
             sc.candidate[j] *= -s[S_GAIN] * wq[j]
-        if project_null_into(sc.G, every, sc.candidate, u, index, sc.null_work) <= 6:
+        if project_null_into(sc.G[:k], every, sc.candidate, u, index, sc.null_work) <= k:
             return
     change = sc.candidate
     f = 1.0
@@ -593,16 +656,19 @@ def _foresight_stage(
     probe_weights[3] = s[S_FORESIGHT + 5]
     A0 = sc.A[:0]
     mem = st.probe[n:]
-    far = s[S_GAIN] > 0.0
+    k = int(sc.out[O_ROWS])
+    tool = s[S_TASK_FRAME] != 0.0
+    # The probe walks the full pose's self-motion: not for a task of fewer rows or in the tool frame.
+    far = s[S_GAIN] > 0.0 and k == 6 and not tool
     here = math.nan  # the current configuration's score: the probe's steering needs it
     if far:
         here = score_into(
-            st.q, sc.J, st.velocity, pr.wx, pr.lower, pr.upper, vmax, amax, weights, pr.ones,
+            st.q, sc.Jt[:k], sc.vk[:k], sc.wk[:k], pr.lower, pr.upper, vmax, amax, weights, pr.ones,
             sc.foresight_work, False,
         )  # fmt: skip
     if far:
         probe_step(
-            frames, Tt, st.q, st.direction, st.probe, st.velocity, pr.wx, pr.lower, pr.upper, vmax, amax,
+            frames, Tt, st.q, st.direction, st.probe, st.velocity, sc.wk, pr.lower, pr.upper, vmax, amax,
             probe_weights, pr.ones, sc.T2, sc.J2, A0, sc.e2, st.probe_direction, sc.unit, sc.foresight_work,
         )  # fmt: skip
     # The local slope: one of q +- h n scored per cycle (the other from the cycle before).
@@ -612,9 +678,12 @@ def _foresight_stage(
         sc.candidate[j] = st.q[j] + side * SLOPE_STEP * sc.direction[j]
     local = 0.0
     if not _chain(frames, sc.candidate, sc.T2, sc.J2, A0):
+        pack_jacobian_into(sc.T2, tool, sc.J2, sc.rows, k, sc.J2t)
+        to_task_frame_into(sc.T2, tool, pr.mask, st.velocity, sc.v2k)
+        pack_rows_into(sc.v2k, sc.rows, k, sc.v2k)  # (in place: rows only move forwards)
         mem[P_NEAR + phase] = score_into(
-            sc.candidate, sc.J2, st.velocity, pr.wx, pr.lower, pr.upper, vmax, amax, weights, pr.ones,
-            sc.foresight_work, False,
+            sc.candidate, sc.J2t[:k], sc.v2k[:k], sc.wk[:k], pr.lower, pr.upper, vmax, amax, weights,
+            pr.ones, sc.foresight_work, False,
         )  # fmt: skip
         plus, minus = mem[P_NEAR], mem[P_NEAR + 1]
         if math.isfinite(plus) and math.isfinite(minus):
@@ -652,7 +721,7 @@ _ARRIVED = 1e-4  # [rad or m] the recovery is done within this of its configurat
 @nb.njit(cache=True, inline="always")
 def _still(sc: Scratch, pr: Params) -> bool:
     """Whether the command's motion over this cycle is slower than the still thresholds."""
-    f = sc.f
+    f = sc.ft  # the task's part of the command's motion
     rate = pr.settings[S_RATE]
     lin = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) * rate
     ang = math.sqrt(f[3] * f[3] + f[4] * f[4] + f[5] * f[5]) * rate
@@ -697,7 +766,7 @@ def _stuck_stage(st: State, sc: Scratch, pr: Params, flags: int) -> int:
             mem[M_RECOVERING] = 0.0
         return 0
     steps = pr.settings[S_STUCK_STEPS]
-    e = sc.e
+    e = sc.et  # the task's error (zeros in its inactive rows)
     pos = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
     rot = math.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
     err = pos + rot
@@ -730,20 +799,32 @@ def _scale_stage(st: State, sc: Scratch, pr: Params) -> int:
 
 @nb.njit(cache=True, inline="always")
 def _refine_stage(
-    frames: FloatArray, Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatArray
+    frames: FloatArray,
+    Tt: FloatArray,
+    st: State,
+    sc: Scratch,
+    pr: Params,
+    wq: FloatArray,
+    state: IntArray,
+    index: IntArray,
 ) -> int:
     """Newton steps within the cycle while the step is exact; the number taken.
 
-    ``sc.dq`` is the step so far; a refinement is kept only when the whole step stays within the
-    box (bounded solve) or within the speed limits (literal method) and inside the joint limits.
+    ``sc.dq`` is the step so far. The bounded solve's refinement is itself bounded: the least
+    correction within what the box leaves of each joint's interval (so a step at the edge of its
+    acceleration bound is still refined, along the joints that have room); the literal method's
+    is kept only when the whole step stays within the speed limits and inside the joint limits.
     """
     n = st.q.shape[0]
     refine = int(pr.settings[S_REFINE])
     if refine <= 0:
         return 0
+    tool = pr.settings[S_TASK_FRAME] != 0.0
+    k = int(sc.out[O_ROWS])
     target = Tt
     if sc.out[O_SPLIT] != 0.0 or int(sc.out[O_FLAGS]) & TASK_BOUNDED:
-        reference_into(sc.T, sc.dx, sc.Tr)
+        from_task_frame_into(sc.T, tool, sc.dx, sc.dxb)
+        reference_into(sc.T, sc.dxb, sc.Tr)
         target = sc.Tr
     bounded = pr.settings[S_BOUNDED] != 0.0
     refined = 0
@@ -754,18 +835,39 @@ def _refine_stage(
         if _chain(frames, sc.q_next, sc.T, sc.J, A0):
             break
         pose_error_into(target, sc.T, sc.e2)
+        to_task_frame_into(sc.T, tool, pr.mask, sc.e2, sc.e2)
+        pack_rows_into(sc.e2, sc.rows, k, sc.e2k)
         err = 0.0
-        for i in range(6):
-            err = max(err, abs(sc.e2[i]))
+        for i in range(k):
+            err = max(err, abs(sc.e2k[i]))
         if err < _REFINE_TOL:
             break
-        if wdls_into(sc.J, sc.e2, pr.wx, wq, 0.0, sc.extra, False, sc.extra, sc.wdls_work) != 0:
+        pack_jacobian_into(sc.T, tool, sc.J, sc.rows, k, sc.Jt)
+        if bounded:
+            for i in range(k):
+                w = sc.wk[i]
+                for j in range(n):
+                    sc.G[i, j] = w * sc.Jt[i, j] * wq[j]
+                sc.b[i] = w * sc.e2k[i]
+            for j in range(n):  # what the box leaves (a step at an end to rounding has no room there)
+                sc.zlo[j] = min((sc.lo[j] - sc.dq[j]) / wq[j], 0.0)
+                sc.zhi[j] = max((sc.hi[j] - sc.dq[j]) / wq[j], 0.0)
+            G, b = sc.G[:k], sc.b[:k]
+            if bounded_lsq_into(G, b, 0.0, sc.zlo, sc.zhi, sc.extra, state, index, sc.lsq_work) < 0:
+                break
+            for j in range(n):
+                sc.extra[j] *= wq[j]
+        elif wdls_into(sc.Jt[:k], sc.e2k[:k], sc.wk[:k], wq, 0.0, sc.extra, False, sc.extra, sc.wdls_work):
             break
         ok = True
         for i in range(n):
             total = sc.dq[i] + sc.extra[i]
-            lo = sc.lo[i] if bounded else -pr.max_step[i]
-            hi = sc.hi[i] if bounded else pr.max_step[i]
+            if bounded:  # within the box by construction, but for rounding at an end
+                lo = min(sc.lo[i], sc.dq[i]) - _ROUNDING_STEP * pr.max_step[i]
+                hi = max(sc.hi[i], sc.dq[i]) + _ROUNDING_STEP * pr.max_step[i]
+            else:
+                lo = -pr.max_step[i]
+                hi = pr.max_step[i]
             if not (lo <= total <= hi and pr.lower[i] <= st.q[i] + total <= pr.upper[i]):
                 ok = False
         if not ok:
@@ -906,7 +1008,10 @@ def control_cycle(
     # 3. task
     flags = _task_stage(Tt, st, sc, pr)
     # 4. scheme (the ramps read the previous requested step)
-    alpha = scheme_update_into(ints, floats, st.q, sc.J, sc.A, sc.T[:3, 3], sc.e, pr.wx, st.dq_requested)
+    k = int(sc.out[O_ROWS])
+    alpha = scheme_update_into(
+        ints, floats, st.q, sc.Jt[:k], sc.A, sc.T[:3, 3], sc.ek[:k], sc.wk[:k], st.dq_requested
+    )
     sv = scheme_views(ints, floats)
     wq = sv.joint_state[JOINT_WEIGHT]
     bounded = pr.settings[S_BOUNDED] != 0.0
@@ -931,7 +1036,7 @@ def control_cycle(
             elif sc.out[O_SPLIT] != 0.0:
                 flags |= _unbounded_solve(sc, pr, wq, damping, st) & ~HELD
             if not flags & RECOVERING:
-                redundant = int(pr.settings[S_OBJECTIVE]) != NO_OBJECTIVE and n > 6
+                redundant = int(pr.settings[S_OBJECTIVE]) != NO_OBJECTIVE and n > k
                 _self_motion_stage(st, sc, pr, wq, every, index, redundant)
                 flags |= _bounded_solve(sc, pr, wq, damping, vstate, index, sc.dq_f)
                 if not flags & HELD:
@@ -944,14 +1049,17 @@ def control_cycle(
             flags |= _unbounded_solve(sc, pr, wq, damping, st)
             flags |= _scale_stage(st, sc, pr)
         sc.out[O_FLAGS] = flags
-        # 8. refine: exact steps only (undamped, nothing held, scaled or clipped)
-        held = SPEED_LIMITED | LIMIT_CLAMPED | ACCEL_LIMITED | HELD | SOLVER_FLOOR | RECOVERING
+        # 8. refine: undamped steps; the literal method's only when nothing was scaled or clipped (the
+        # bounded solve's refinement keeps within the box, so a joint held at a bound is no obstacle)
+        held = HELD | SOLVER_FLOOR | RECOVERING
+        if not bounded:
+            held |= SPEED_LIMITED | LIMIT_CLAMPED | ACCEL_LIMITED
         exact = damping == 0.0 and (flags & held) == 0
         if not bounded:
             for i in range(n):
                 if wq[i] != 1.0:
                     exact = False
-        sc.out[O_REFINED] = _refine_stage(frames, Tt, st, sc, pr, wq) if exact else 0
+        sc.out[O_REFINED] = _refine_stage(frames, Tt, st, sc, pr, wq, vstate, index) if exact else 0
     # 9. guard
     flags |= _guard_stage(st, sc, pr)
     if bounded:

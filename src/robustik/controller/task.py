@@ -7,6 +7,12 @@ previous step left no error (the common case); otherwise the command's own motio
 each shortened to those bounds, so that the linearisation holds when the command is far away or
 unreachable and the operator's motion is not held back by an old error.
 
+The task's rows (:func:`task_rows_into`): the six rows of the pose, position first, in the base frame
+or in the frame of the controlled link's pose now (``task_frame="tool"``), each with a weight of the
+task mask; a row of weight 0 is not part of the task (the arm may move freely along it). The solves see
+only the active rows, packed (:func:`pack_jacobian_into`, :func:`pack_rows_into`); the six-entry
+vectors (error, motion, task step) keep zeros in the inactive rows.
+
 The correction of such an error is budgeted and braked (:func:`_budget`, :func:`_brake`): its
 share of the requested joint step keeps within ``correction_budget`` of each joint's speed limit,
 and its joint steps follow a deceleration of ``max_speed / correction_brake_time`` that comes to
@@ -67,6 +73,86 @@ def check_command(Tt: FloatArray) -> int:
     if abs(Tt[0, 3]) > _MAX_POSITION or abs(Tt[1, 3]) > _MAX_POSITION or abs(Tt[2, 3]) > _MAX_POSITION:
         return TOO_FAR
     return OK
+
+
+@nb.njit(cache=True, inline="always")
+def task_rows_into(mask: FloatArray, wx: FloatArray, rows: FloatArray, wk: FloatArray) -> int:
+    """The active rows (``mask > 0``) in ``rows`` (their indices, as floats) and their weights in ``wk``.
+
+    ``wk[r] = wx[row] * mask[row]``: the task weight times the mask's weight. Returns k, the number of
+    active rows.
+    """
+    k = 0
+    for i in range(6):
+        if mask[i] > 0.0:
+            rows[k] = i
+            wk[k] = wx[i] * mask[i]
+            k += 1
+    return k
+
+
+@nb.njit(cache=True, inline="always")
+def to_task_frame_into(T: FloatArray, tool: bool, mask: FloatArray, v: FloatArray, out: FloatArray) -> None:
+    """``out``: the base-frame 6-vector ``v`` in the task frame, inactive rows 0 (``out`` may be ``v``).
+
+    In the tool frame both parts are turned by ``R^T`` (R the rotation of ``T``).
+    """
+    for part in (0, 3):
+        x, y, z = v[part], v[part + 1], v[part + 2]
+        if tool:
+            for r in range(3):
+                out[part + r] = T[0, r] * x + T[1, r] * y + T[2, r] * z
+        else:
+            out[part], out[part + 1], out[part + 2] = x, y, z
+    for i in range(6):
+        if not mask[i] > 0.0:
+            out[i] = 0.0
+
+
+@nb.njit(cache=True, inline="always")
+def from_task_frame_into(T: FloatArray, tool: bool, v: FloatArray, out: FloatArray) -> None:
+    """``out``: the task-frame ``v`` (6,) in the base frame (turned by R in the tool frame)."""
+    for part in (0, 3):
+        x, y, z = v[part], v[part + 1], v[part + 2]
+        if tool:
+            for r in range(3):
+                out[part + r] = T[r, 0] * x + T[r, 1] * y + T[r, 2] * z
+        else:
+            out[part], out[part + 1], out[part + 2] = x, y, z
+
+
+@nb.njit(cache=True, inline="always")
+def pack_rows_into(v: FloatArray, rows: FloatArray, k: int, out: FloatArray) -> None:
+    """``out[r] = v[rows[r]]`` for the k active rows."""
+    for r in range(k):
+        out[r] = v[int(rows[r])]
+
+
+@nb.njit(cache=True, inline="always")
+def unpack_rows_into(vk: FloatArray, rows: FloatArray, k: int, out: FloatArray) -> None:
+    """``out`` (6,): ``vk`` in its rows, zeros elsewhere."""
+    for i in range(6):
+        out[i] = 0.0
+    for r in range(k):
+        out[int(rows[r])] = vk[r]
+
+
+@nb.njit(cache=True, inline="always")
+def pack_jacobian_into(
+    T: FloatArray, tool: bool, J: FloatArray, rows: FloatArray, k: int, out: FloatArray
+) -> None:
+    """``out[:k]``: the active rows of the (6, n) base-frame Jacobian ``J`` in the task frame."""
+    n = J.shape[1]
+    for r in range(k):
+        row = int(rows[r])
+        if tool:
+            part = 0 if row < 3 else 3
+            c = row - part  # the row of R^T: column c of R
+            for j in range(n):
+                out[r, j] = T[0, c] * J[part, j] + T[1, c] * J[part + 1, j] + T[2, c] * J[part + 2, j]
+        else:
+            for j in range(n):
+                out[r, j] = J[row, j]
 
 
 @nb.njit(cache=True, inline="always")
@@ -150,7 +236,7 @@ def _scale_correction(dq_req: FloatArray, dq_f: FloatArray, dx: FloatArray, f: F
     """
     for i in range(dq_req.shape[0]):
         dq_req[i] = dq_f[i] + s * (dq_req[i] - dq_f[i])
-    for i in range(6):
+    for i in range(dx.shape[0]):
         dx[i] = f[i] + s * (dx[i] - f[i])
 
 
@@ -220,7 +306,7 @@ def _brake(
     """
     whole = 0.0
     step = 0.0
-    for i in range(6):
+    for i in range(e.shape[0]):
         whole += (wx[i] * (e[i] - f[i])) ** 2
         step += (wx[i] * (dx[i] - f[i])) ** 2
     if step == 0.0:
@@ -260,7 +346,7 @@ def budget_and_brake(
     ``dq_f``). ``dx`` and ``dq_req`` are scaled together (the solution is linear in dx).
     """
     moving = False
-    for i in range(6):
+    for i in range(fb.shape[0]):
         if fb[i] != 0.0:
             moving = True
     if moving:

@@ -256,6 +256,7 @@ def robot_from_mjcf(
 
     joints: list[Joint] = []
     pending = np.eye(4)  # since the last moving joint's moving frame
+    anchors: list[tuple[int, np.ndarray]] = [(0, np.eye(4))]  # each chain body's place on the chain
     for b in path_ids:
         pending = pending @ _quat_matrix(mujoco, model.body_pos[b], model.body_quat[b])
         for j in range(int(model.body_jntadr[b]), int(model.body_jntadr[b] + model.body_jntnum[b])):
@@ -288,8 +289,10 @@ def robot_from_mjcf(
             except (ModelError, InvalidParameter) as exc:
                 raise MJCFError(label, str(exc)) from None
             pending = _translation(-anchor)
+        anchors.append((len(joints), pending.copy()))  # the body's frame after its joints
     if site_id >= 0:
         pending = pending @ _quat_matrix(mujoco, model.site_pos[site_id], model.site_quat[site_id])
+        anchors.append((len(joints), pending.copy()))
     if not joints:
         raise ModelError(
             f"{label}: no hinge or slide joint between {bodies[base_id]!r} and {tip!r}; the chain cannot move"
@@ -298,7 +301,7 @@ def robot_from_mjcf(
     if site_id >= 0:
         links.append(sites[site_id])
     name = bytes(model.names).split(b"\0", 1)[0].decode("utf-8", errors="replace") or "mjcf_robot"
-    return Robot(joints, pending, name=name, links=links)
+    return Robot(joints, pending, name=name, links=links, link_anchors=anchors)
 
 
 def _is_below(parent: list[int], body: int, ancestor: int) -> bool:

@@ -195,6 +195,10 @@ class Robot:
         links: Names of the chain's links, base to tip (for messages); defaults to generic names.
         masters: Joints off the chain that a joint of the chain mimics (a gripper's master finger):
             each becomes a variable of the chain; only its name, type, limits and speed matter.
+        link_anchors: Where each of ``links`` is on the chain: ``(m, F)`` per link, m the number of
+            moving joints before it and F (4, 4) its pose in the moving frame of joint m - 1 (in
+            the base frame for m = 0). Defaults to the base, each joint's moving frame, and the tip
+            (which needs ``links`` to have ``len(joints) + 2`` names, or none).
 
     The chain's variables are its joints that mimic none, and the masters of the others, in the order
     of the first joint each drives (as in Pinocchio's mimic joints): ``q`` has one entry per variable,
@@ -225,6 +229,7 @@ class Robot:
         name: str = "robot",
         links: Sequence[str] | None = None,
         masters: Sequence[Joint] = (),
+        link_anchors: Sequence[tuple[int, npt.ArrayLike]] | None = None,
     ) -> None:
         joints = tuple(joints)
         masters = tuple(masters)
@@ -256,6 +261,7 @@ class Robot:
         self.links = tuple(links) if links is not None else ("base", *(j.name for j in joints), "tip")
         self.tip = _as_transform(tip, "tip transform")
         self.tip.setflags(write=False)
+        self._link_anchors = self._anchors(link_anchors, len(joints))
         self.lower = self._frozen([v.lower for v in variables])
         self.upper = self._frozen([v.upper for v in variables])
         self.max_speed = self._frozen([v.max_speed for v in variables])
@@ -298,6 +304,74 @@ class Robot:
         self._no_a = np.empty((0, 6))
         self._no_j_batch = np.empty((1, 6, 0))
         self._no_a_batch = np.empty((1, 0, 6))
+
+    def _anchors(
+        self, given: Sequence[tuple[int, npt.ArrayLike]] | None, m: int
+    ) -> tuple[tuple[int, FloatArray], ...]:
+        if given is None:
+            if len(self.links) != m + 2:
+                return ()  # links named without anchors: no link but the tip can be controlled
+            return ((0, np.eye(4)), *((i + 1, np.eye(4)) for i in range(m)), (m, self.tip))
+        if len(given) != len(self.links):
+            raise ModelError(f"link_anchors needs one (m, F) per link: {len(self.links)}, got {len(given)}")
+        out = []
+        for count, F in given:
+            if not (isinstance(count, (int, np.integer)) and 0 <= count <= m):
+                raise ModelError(f"a link anchor's joint count must be in [0, {m}], got {count!r}")
+            out.append((int(count), _as_transform(F, "link anchor")))
+        return tuple(out)
+
+    def link_chain(self, link: str, offset: npt.ArrayLike | None = None) -> FloatArray:
+        """The normalised chain (see :mod:`robustik.model.kinematics`) from the base to a link's frame.
+
+        The frame is ``link``'s pose times ``offset`` (4, 4); the chain takes the robot's n
+        variables, and those that move nothing before the link have zero Jacobian columns. Used by
+        :class:`~robustik.controller.Controller` (``link=``) and :meth:`link_pose`.
+
+        Raises:
+            InvalidParameter: an unknown link, or an offset that is not a rigid transform.
+        """
+        if link not in self.links or not self._link_anchors:
+            known = ", ".join(self.links) if self._link_anchors else "none (this model gives no link poses)"
+            raise InvalidParameter(f"unknown link {link!r} of {self.name}; links: {known}")
+        m, F = self._link_anchors[self.links.index(link)]
+        try:
+            extra = _as_transform(offset, "link offset")
+        except ModelError as exc:
+            raise InvalidParameter(str(exc)) from None
+        if m == 0:
+            raise InvalidParameter(f"link {link!r} is before the first moving joint: no joint moves it")
+        frames = np.array(self._frames[: m + 1])
+        # The moving frame of joint m - 1 in normalised form is the original one times C: undo C.
+        C = _rotation_to_z(self.joints[m - 1].axis)
+        pose = C.T @ F @ extra
+        frames[m, :9] = pose[:3, :3].ravel()
+        frames[m, 9:12] = pose[:3, 3]
+        frames[m, 12:16] = 0.0
+        frames[m, 12] = COUPLED  # n variables for the chain's first m joints
+        for k in range(m):
+            frames[k, 13] = self.joint_variables[k]
+            frames[k, 14] = self._coupling[0][k]
+        frames.setflags(write=False)
+        return frames
+
+    def link_pose(self, link: str, q: npt.ArrayLike, offset: npt.ArrayLike | None = None) -> FloatArray:
+        """Pose (4, 4) of a link's frame (times ``offset``) in the base frame at the (n,) ``q``."""
+        return self.link_pose_jacobian(link, q, offset)[0]
+
+    def link_pose_jacobian(
+        self, link: str, q: npt.ArrayLike, offset: npt.ArrayLike | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """Pose (4, 4) and geometric Jacobian (6, n) of a link's frame (times ``offset``) at ``q`` (n,)."""
+        frames = self.link_chain(link, offset)
+        qa = self._check_q(q)
+        if qa.ndim != 1:
+            raise InvalidInput(f"q must have shape ({self.n},) here, got {qa.shape}")
+        T = np.empty((4, 4))
+        J = np.empty((6, self.n))
+        if chain_single(frames, qa, T, J, self._no_a):
+            raise self._nonfinite(qa)
+        return T, J
 
     def chain_q(self, q: npt.ArrayLike) -> FloatArray:
         """The position of every joint of :attr:`joints` (mimic joints included) for variables ``q``.

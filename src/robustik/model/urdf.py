@@ -564,12 +564,14 @@ def robot_from_urdf(
     known_joints = set(urdf.joint_map)
     joints: list[Joint] = []
     pending = np.eye(4)  # fixed transforms since the last moving joint
+    anchors: list[tuple[int, np.ndarray]] = [(0, np.eye(4))]  # each chain link's place on the chain
     for name in path:
         _check_chain_text(elements[name], label)
         j = urdf.joint_map[name]
         values = _chain_joint(j, label, known_joints)
         if j.type == "fixed":
             pending = pending @ values["origin"]
+            anchors.append((len(joints), pending.copy()))
             continue
         values["origin"] = pending @ values["origin"]
         jtype: JointType = j.type
@@ -578,12 +580,13 @@ def robot_from_urdf(
         except (ModelError, InvalidParameter) as exc:
             raise URDFError(label, str(exc)) from None
         pending = np.eye(4)
+        anchors.append((len(joints), np.eye(4)))
     if not joints:
         raise ModelError(f"{label}: only fixed joints between {base!r} and {tip!r}; the chain cannot move")
     chain_links = [base, *[urdf.joint_map[name].child for name in path]]
     masters = _masters(urdf, path, label)
     try:
         name = urdf.robot.name or "urdf_robot"
-        return Robot(joints, pending, name=name, links=chain_links, masters=masters)
+        return Robot(joints, pending, name=name, links=chain_links, masters=masters, link_anchors=anchors)
     except ModelError as exc:  # a cycle of mimic joints
         raise URDFError(label, str(exc)) from None

@@ -42,6 +42,9 @@ from robustik.schemes.equations import (
     DAMPING,
     DISTANCE,
     LIMIT_DAMPING,
+    PREVIOUS,
+    SINGULAR_RAMP,
+    WEIGHTS,
     all_finite,
     combine_into,
     limit_ramps_into,
@@ -387,8 +390,18 @@ def singular_values_update_into(
     warm = params[P_MEMORY] != 0.0  # V holds the previous update's vectors
     jacobi_svd_into(G, V, s, warm, _FLOOR * edge, _SETTLED if warm else 0.0)  # a cold start converges
     params[P_MEMORY] = 1.0
-    # Region r takes the r-th largest singular value; a used column is marked with -1.
-    for r in range(region_state.shape[0]):
+    # Region r takes the r-th largest singular value; a used column is marked with -1. A task of
+    # fewer rows than the scheme's regions (a masked task) leaves the others out.
+    used = min(region_state.shape[0], k, n)
+    for r in range(used, region_state.shape[0]):
+        row = region_state[r]
+        row[DISTANCE] = math.nan
+        row[DAMPING] = 0.0
+        row[SINGULAR_RAMP] = 1.0
+        row[PREVIOUS] = math.nan
+        for i in range(n):
+            row[WEIGHTS + i] = 1.0
+    for r in range(used):
         best = 0
         for j in range(1, n):
             if s[j] > s[best]:

@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from robustik.errors import InvalidInput, InvalidParameter
 from robustik.model import Robot
+from robustik.model.kinematics import chain_single
 from robustik.schemes.base import CONDITIONING_RATIO, RampedScheme, check_positive, default_task_weights
 from robustik.schemes.kernel import (
     P_EDGE,
@@ -43,18 +44,30 @@ __all__ = [
 ]
 
 
-def typical_singular_values(robot: Robot, wx: FloatArray) -> FloatArray:
+_NO_AXES = np.empty((0, 6))
+
+
+def typical_singular_values(robot: Robot, wx: FloatArray, frames: FloatArray | None = None) -> FloatArray:
     """The median over 256 seeded random in-limit configurations of each singular value of W_x J.
 
     Args:
         robot: The :class:`~robustik.model.Robot`.
-        wx: (6,) task weights.
+        wx: (6,) task weights (a row of weight 0 is left out of the task).
+        frames: The chain of another frame than the tip (:meth:`Robot.link_chain
+            <robustik.model.Robot.link_chain>`), whose Jacobian is meant.
 
     Returns:
         (min(6, n),) medians, largest first.
     """
     rng = np.random.default_rng(_SEED)
-    J = robot.jacobian(robot.random_q(rng, _SAMPLES))
+    Q = robot.random_q(rng, _SAMPLES)
+    if frames is None:
+        J = robot.jacobian(Q)
+    else:
+        J = np.empty((_SAMPLES, 6, robot.n))
+        T = np.empty((4, 4))
+        for i in range(_SAMPLES):
+            chain_single(frames, Q[i], T, J[i], _NO_AXES)
     s = np.linalg.svd(wx[None, :, None] * J, compute_uv=False)
     return np.asarray(np.median(s, axis=0))
 
@@ -129,7 +142,14 @@ class SingularValues(RampedScheme):
         return tuple(f"sigma_{r + 1}" for r in range(min(k, n)))
 
     @classmethod
-    def conditioning(cls, robot: Robot, *, ratio: float = CONDITIONING_RATIO) -> SingularValues:
+    def conditioning(
+        cls,
+        robot: Robot,
+        *,
+        ratio: float = CONDITIONING_RATIO,
+        task_mask: npt.ArrayLike | None = None,
+        frames: FloatArray | None = None,
+    ) -> SingularValues:
         """The controller's default for robots without built-in regions: damping for conditioning only.
 
         The edge is ``ratio`` times the typical largest singular value (see
@@ -141,10 +161,15 @@ class SingularValues(RampedScheme):
         Args:
             robot: The robot.
             ratio: The edge's fraction of the typical largest singular value, > 0.
+            task_mask: (6,) the task's row weights (the controller's ``task_mask``): the typical
+                singular value is that of the rows in the task.
+            frames: The chain of the controlled frame when it is not the tip (the controller's
+                ``link``; :meth:`Robot.link_chain <robustik.model.Robot.link_chain>`).
         """
-        edge = check_positive(ratio, "ratio") * float(
-            typical_singular_values(robot, default_task_weights(robot))[0]
-        )
+        wx = default_task_weights(robot)
+        if task_mask is not None:
+            wx = wx * np.asarray(task_mask, dtype=float)
+        edge = check_positive(ratio, "ratio") * float(typical_singular_values(robot, wx, frames)[0])
         return cls(robot, edge=edge, damping_max=edge * edge, weight_min_singular=1.0)
 
     def _work_size(self) -> int:

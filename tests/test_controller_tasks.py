@@ -1,0 +1,334 @@
+"""The controller's tasks, inputs and outputs: masked rows, the tool frame, any link, twists and the
+clutch, sync and hold, velocity output and the allocation-free step.
+
+Oracles: least-squares solves of the masked problem (numpy), scipy's matrix exponential for the
+twist, Pinocchio's frame placements for a link of a URDF arm, the step bounds recomputed here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from robustik import InvalidInput, InvalidParameter, robots
+from robustik.controller import Controller
+from robustik.spatial import pose_error, rotz, se3_exp, so3_exp, so3_log
+
+POSITION = [1, 1, 1, 0, 0, 0]
+POSITION_AXIS = [1, 1, 1, 1, 1, 0]  # tool frame: position and the tool's z axis, roll free
+FREE = {"max_acceleration": np.inf, "redundancy": None}  # one step solves the linear problem
+
+
+@pytest.fixture
+def ur5():
+    return robots.ur5()
+
+
+Q_UR5 = np.radians([30, -70, 80, -60, 60, 20])
+
+
+def _hat(xi):
+    v, w = xi[:3], xi[3:]
+    X = np.zeros((4, 4))
+    X[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
+    X[:3, 3] = v
+    return X
+
+
+def test_se3_exp_matches_the_matrix_exponential(rng):
+    for scale in (1e-9, 1e-5, 0.3, 2.0):
+        xi = scale * rng.normal(size=6)
+        np.testing.assert_allclose(se3_exp(xi), scipy.linalg.expm(_hat(xi)), atol=1e-13)
+
+
+def test_position_only_step_is_the_least_norm_solution_of_the_position_rows(ur5):
+    """With refine=0 and no acceleration bound, one step solves J_p dq = e_p with least |dq|."""
+    ctrl = Controller(ur5, task_mask=POSITION, refine=0, **FREE)
+    ctrl.reset(Q_UR5)
+    T0 = ur5.fk(Q_UR5)
+    target = T0.copy()
+    target[:3, 3] += [0.002, -0.001, 0.0015]
+    target[:3, :3] = so3_exp([0.3, -0.2, 0.5]) @ T0[:3, :3]  # an orientation the task ignores
+    q = ctrl.step(target)
+    J = ur5.jacobian(Q_UR5)
+    oracle = np.linalg.lstsq(J[:3], target[:3, 3] - T0[:3, 3], rcond=None)[0]
+    np.testing.assert_allclose(q - Q_UR5, oracle, atol=1e-12)
+    rec = ctrl.last
+    np.testing.assert_array_equal(rec.task_mask, POSITION)
+    np.testing.assert_array_equal(rec.task_error[3:], 0.0)
+    np.testing.assert_allclose(rec.task_error[:3], target[:3, 3] - T0[:3, 3], atol=1e-15)
+
+
+def test_weighted_rows_of_an_overdetermined_task_solve_the_weighted_least_squares():
+    """A 5-joint arm and all six rows: the row weights set the compromise (numpy lstsq of W J, W e)."""
+    robot = robots.get("so101")
+    q0 = robot.mid_q() + 0.2
+    mask = np.array([1.0, 1.0, 1.0, 0.3, 2.0, 0.7])
+    ctrl = Controller(robot, task_mask=mask, refine=0, **FREE)
+    ctrl.reset(q0)
+    T0 = robot.fk(q0)
+    target = T0 @ se3_exp([0.001, 0.002, -0.001, 0.003, -0.002, 0.004])
+    q = ctrl.step(target)
+    w = ctrl.scheme.wx * mask
+    J = robot.jacobian(q0)
+    e = pose_error(target, T0)
+    oracle = np.linalg.lstsq(w[:, None] * J, w * e, rcond=None)[0]
+    assert ctrl.last.damping == 0.0
+    np.testing.assert_allclose(q - q0, oracle, atol=1e-10)
+
+
+def test_position_and_tool_axis_leave_the_roll_free(ur5):
+    """Tool frame, rows 0-4: the position and the tool's z axis converge; the roll is not touched."""
+    ctrl = Controller(ur5, task_mask=POSITION_AXIS, task_frame="tool")
+    ctrl.reset(Q_UR5)
+    T0 = ur5.fk(Q_UR5)
+    target = T0 @ rotz(0.4)  # the same position and z axis, rolled
+    target[:3, 3] += [0.01, 0.0, -0.01]
+    for _ in range(300):
+        q = ctrl.step(target)
+    T = ur5.fk(q)
+    assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < 1e-9
+    assert math.acos(min(1.0, T[:3, 2] @ target[:3, 2])) < 1e-7
+    roll = so3_log(T0[:3, :3].T @ T[:3, :3])[2]
+    assert abs(roll) < 0.05  # the roll of 0.4 rad is not followed
+
+
+def test_the_tool_frame_with_every_row_is_the_base_frame_task(ur5):
+    a, b = Controller(ur5), Controller(ur5, task_frame="tool")
+    a.reset(Q_UR5)
+    b.reset(Q_UR5)
+    T0 = ur5.fk(Q_UR5)
+    for i in range(200):
+        T = T0 @ se3_exp(0.05 * np.sin(0.02 * i) * np.array([1, -1, 0.5, 2, 1, -1]))
+        np.testing.assert_allclose(a.step(T), b.step(T), atol=1e-12)
+
+
+def test_a_mask_per_command_applies_to_that_command_only(ur5):
+    ctrl = Controller(ur5)
+    ctrl.reset(Q_UR5)
+    T = ur5.fk(Q_UR5) @ se3_exp([0.001, 0, 0, 0, 0, 0.01])
+    ctrl.step(T, mask=POSITION)
+    np.testing.assert_array_equal(ctrl.last.task_mask, POSITION)
+    ctrl.step(T)
+    np.testing.assert_array_equal(ctrl.last.task_mask, np.ones(6))
+    before = ctrl.state()
+    for bad in ([1, 1, 1], [0] * 6, [1, 1, 1, -1, 0, 0], [1, 1, np.nan, 0, 0, 0], "position"):
+        with pytest.raises(InvalidInput):
+            ctrl.step(T, mask=bad)
+        np.testing.assert_array_equal(ctrl.state().q, before.q)
+    ctrl.step(T)
+    np.testing.assert_array_equal(ctrl.last.task_mask, np.ones(6))
+
+
+@pytest.mark.parametrize("bad", [[1, 1, 1], [0] * 6, [1, -1, 1, 1, 1, 1], [np.inf] * 6])
+def test_a_bad_task_mask_or_frame_or_link_is_refused(ur5, bad):
+    with pytest.raises(InvalidParameter):
+        Controller(ur5, task_mask=bad)
+    with pytest.raises(InvalidParameter):
+        Controller(ur5, task_frame="world")  # type: ignore[arg-type]
+    with pytest.raises(InvalidParameter):
+        Controller(ur5, link="no such link")
+
+
+# --- any link ---------------------------------------------------------------------------------
+
+
+def test_link_poses_match_pinocchio():
+    pinocchio = pytest.importorskip("pinocchio")
+    from robustik.robots.external import ARMS, example_robot_data_urdf
+
+    path = example_robot_data_urdf(ARMS["panda"].urdf)
+    robot = robots.get("urdf:panda")
+    model = pinocchio.buildModelFromUrdf(str(path))
+    data = model.createData()
+    rng = np.random.default_rng(4)
+    offset = np.eye(4)
+    offset[:3, 3] = [0.02, -0.01, 0.05]
+    for _ in range(5):
+        q = robot.random_q(rng)
+        full = np.zeros(model.nq)
+        full[: robot.n] = q
+        pinocchio.forwardKinematics(model, data, full)
+        pinocchio.updateFramePlacements(model, data)
+        for link in ("panda_link3", "panda_link5", "panda_link8", "panda_hand"):
+            M = data.oMf[model.getFrameId(link)].homogeneous
+            np.testing.assert_allclose(robot.link_pose(link, q), M, atol=1e-12)
+            np.testing.assert_allclose(robot.link_pose(link, q, offset), M @ offset, atol=1e-12)
+
+
+def test_link_jacobian_matches_finite_differences(ur5, rng):
+    q = Q_UR5
+    _, J = ur5.link_pose_jacobian("wrist_1_joint", q)
+    assert np.all(J[:, 4:] == 0.0)  # the joints after the link do not move it
+    h = 1e-6
+    for j in range(ur5.n):
+        dq = np.zeros(ur5.n)
+        dq[j] = h
+        plus, minus = ur5.link_pose("wrist_1_joint", q + dq), ur5.link_pose("wrist_1_joint", q - dq)
+        fd = pose_error(plus, minus) / (2 * h)
+        np.testing.assert_allclose(J[:, j], fd, atol=1e-8)
+
+
+def test_a_link_of_the_chain_follows_its_command(ur5):
+    ctrl = Controller(ur5, link="wrist_1_joint", task_mask=POSITION)
+    ctrl.reset(Q_UR5)
+    target = ur5.link_pose("wrist_1_joint", Q_UR5)
+    target[:3, 3] += [0.03, -0.02, 0.01]
+    for _ in range(300):
+        q = ctrl.step(target)
+    np.testing.assert_allclose(ur5.link_pose("wrist_1_joint", q)[:3, 3], target[:3, 3], atol=1e-9)
+    assert np.all(np.abs(q - Q_UR5)[4:] < 1e-12)  # wrist joints untouched by a link before them
+
+
+# --- twists and the clutch ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("frame", ["tool", "base", "aligned"])
+def test_a_constant_twist_for_two_seconds_ends_at_its_exponential(ur5, frame):
+    ctrl = Controller(ur5)
+    ctrl.reset(Q_UR5)
+    T0 = ur5.fk(Q_UR5)
+    xi = np.array([0.02, -0.01, 0.015, 0.1, -0.05, 0.2])
+    for _ in range(int(2 * ctrl.rate_hz)):
+        q = ctrl.step_twist(xi, frame)
+    if frame == "tool":
+        expected = T0 @ scipy.linalg.expm(2 * _hat(xi))
+    elif frame == "base":
+        expected = scipy.linalg.expm(2 * _hat(xi)) @ T0
+    else:
+        expected = np.eye(4)
+        expected[:3, :3] = so3_exp(2 * xi[3:]) @ T0[:3, :3]
+        expected[:3, 3] = T0[:3, 3] + 2 * xi[:3]
+    np.testing.assert_allclose(ctrl.commanded_pose(), expected, atol=1e-10)
+    e = pose_error(expected, ur5.fk(q))
+    assert np.linalg.norm(e[:3]) < 1e-4 and np.linalg.norm(e[3:]) < 1e-3
+
+
+def test_a_bad_twist_is_refused_and_changes_nothing(ur5):
+    ctrl = Controller(ur5)
+    ctrl.reset(Q_UR5)
+    for bad in ([1, 2, 3], [np.nan] * 6, "fast"):
+        with pytest.raises(InvalidInput):
+            ctrl.step_twist(bad)
+    with pytest.raises(InvalidInput):
+        ctrl.step_twist(np.zeros(6), "world")  # type: ignore[arg-type]
+    np.testing.assert_array_equal(ctrl.q, Q_UR5)
+
+
+def test_the_clutch_holds_and_resumes_without_a_jump(ur5):
+    ctrl = Controller(ur5)
+    ctrl.reset(Q_UR5)
+    T0 = ur5.fk(Q_UR5)
+    step_bound = ctrl.max_speed / ctrl.rate_hz
+    device = T0.copy()
+    qs = [Q_UR5]
+
+    def move(dx, n):
+        for _ in range(n):
+            device[:3, 3] += dx
+            qs.append(ctrl.step(device))
+
+    move([1e-4, 0, 0], 100)  # following
+    held = ctrl.commanded_pose()
+    ctrl.clutch(False)
+    move([0, 2e-3, 0], 100)  # the operator moves the device back 0.2 m: ignored
+    np.testing.assert_allclose(ctrl.commanded_pose(), held, atol=1e-15)
+    ctrl.clutch(True)
+    move([0, 0, 1e-4], 100)  # resumes from where it was held
+    expected = held.copy()
+    expected[:3, 3] += [0, 0, 99e-4]  # the first command after engaging is the anchor
+    np.testing.assert_allclose(ctrl.commanded_pose(), expected, atol=1e-12)
+    steps = np.abs(np.diff(np.array(qs), axis=0))
+    assert np.all(steps <= step_bound * (1 + 1e-9))
+
+
+# --- sync and hold -----------------------------------------------------------------------------
+
+
+def test_sync_keeps_the_state_and_the_first_step_is_within_the_bounds(ur5):
+    ctrl = Controller(ur5)
+    ctrl.reset(Q_UR5)
+    T0 = ur5.fk(Q_UR5)
+    for i in range(60):
+        ctrl.step(T0 @ se3_exp(1e-4 * i * np.array([1, 0, 0, 0, 0, 1])))
+    target = ctrl.commanded_pose()
+    before = ctrl.state()
+    ramps = np.array(ctrl.scheme.ramps)
+    measured = before.q + 0.05
+    ctrl.sync(measured)
+    after = ctrl.state()
+    np.testing.assert_array_equal(after.q, measured)
+    np.testing.assert_array_equal(after.dq, before.dq)
+    np.testing.assert_array_equal(np.array(ctrl.scheme.ramps), ramps)
+    q = ctrl.step(target)
+    dt = 1.0 / ctrl.rate_hz
+    step = q - measured
+    assert np.all(np.abs(step) <= ctrl.max_speed * dt * (1 + 1e-9))
+    assert np.all(np.abs(step - before.dq) <= ctrl.max_acceleration * dt * dt * (1 + 1e-9))
+    for _ in range(600):
+        q = ctrl.step(target)
+    e = pose_error(target, ur5.fk(q))
+    assert np.linalg.norm(e) < 1e-9
+
+
+def test_sync_accepts_a_joint_a_hair_outside_its_limits_and_the_command_goes_back_in(ur5):
+    ctrl = Controller(ur5)
+    q0 = np.array(ur5.mid_q())
+    q0[1] = ur5.upper[1] - 0.001
+    ctrl.reset(q0)
+    outside = q0.copy()
+    outside[1] = ur5.upper[1] + 0.01
+    ctrl.sync(outside)
+    q = ctrl.step(ur5.fk(q0))
+    assert np.all(q <= ur5.upper) and np.all(q >= ur5.lower)
+    outside[1] = ur5.upper[1] + 0.5
+    with pytest.raises(InvalidInput):
+        ctrl.sync(outside)
+    for bad in ([0.0] * 3, [np.nan] * 6):
+        with pytest.raises(InvalidInput):
+            ctrl.sync(bad)
+
+
+def test_hold_decelerates_within_the_acceleration_limits(ur5):
+    ctrl = Controller(ur5)
+    ctrl.reset(Q_UR5)
+    T0 = ur5.fk(Q_UR5)
+    for i in range(150):  # up to speed
+        ctrl.step(T0 @ se3_exp(np.array([0.2, 0, 0.1, 0, 0, 0.8]) * i / 300.0))
+    dt = 1.0 / ctrl.rate_hz
+    delta = ctrl.max_acceleration * dt * dt
+    dq = ctrl.state().dq
+    assert np.max(np.abs(dq)) > 5 * np.max(delta)  # moving well above one cycle's change
+    for _ in range(200):
+        q = ctrl.hold()
+        new = ctrl.state().dq
+        assert np.all(np.abs(new - dq) <= delta * (1 + 1e-9))
+        assert np.all(np.abs(new) <= np.abs(dq) + 1e-15)
+        assert np.all((q >= ur5.lower) & (q <= ur5.upper))
+        dq = new
+    np.testing.assert_array_equal(dq, 0.0)
+    np.testing.assert_allclose(ctrl.commanded_pose(), ur5.fk(q), atol=1e-12)
+
+
+# --- outputs -----------------------------------------------------------------------------------
+
+
+def test_step_into_matches_step_and_gives_the_velocity(ur5):
+    a, b = Controller(ur5), Controller(ur5)
+    a.reset(Q_UR5)
+    b.reset(Q_UR5)
+    out, vel = np.empty(ur5.n), np.empty(ur5.n)
+    T0 = ur5.fk(Q_UR5)
+    for i in range(50):
+        T = T0 @ se3_exp(1e-3 * i * np.array([1, 0, 0, 0, 1, 0]))
+        q = a.step(T)
+        b.step_into(T, out, vel)
+        np.testing.assert_array_equal(out, q)
+        np.testing.assert_allclose(vel, a.state().dq * a.rate_hz, rtol=1e-15)
+        np.testing.assert_allclose(a.velocity, vel, rtol=1e-15)
+    for bad in (np.empty(ur5.n, dtype=np.float32), np.empty(ur5.n + 1), np.empty((ur5.n, 1))):
+        with pytest.raises(InvalidInput):
+            b.step_into(T0, bad)
