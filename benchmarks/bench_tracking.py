@@ -38,6 +38,7 @@ from robustik import Controller, Robot
 from robustik.commands.bench import cpu_name
 from robustik.sim.tracking import (
     DEFAULT_ACCELERATION_TIME,
+    TASKS,
     Summary,
     Tracker,
     TrackingCase,
@@ -45,6 +46,7 @@ from robustik.sim.tracking import (
     hard_run,
     run_case,
     summarise,
+    task_case,
 )
 
 RATE_HZ = 300.0
@@ -62,13 +64,24 @@ def _versions() -> str:
     return f"robustik {robustik.__version__}, " + ", ".join(found) + f", Python {platform.python_version()}"
 
 
+_PEER_ORIENTATION = {"pose": 1.0, "position": 0.0, "axis": (1.0, 1.0, 0.0)}  # the peers' frame task
+
+
 def trackers_for(
-    arm: arm_sets.Arm, robot: Robot, peers: list[str], options: dict[str, object]
+    arm: arm_sets.Arm, robot: Robot, peers: list[str], options: dict[str, object], task: str = "pose"
 ) -> dict[str, Callable[[], Tracker]]:
     """Factories of the trackers to run on one arm (peers that cannot load are reported and skipped)."""
+    mask, frame = TASKS[task]
     out: dict[str, Callable[[], Tracker]] = {
-        "robustik": lambda: Controller(robot, rate_hz=RATE_HZ, **options)  # type: ignore[arg-type]
+        "robustik": lambda: Controller(  # type: ignore[misc]
+            robot,
+            rate_hz=RATE_HZ,
+            task_mask=mask,
+            task_frame=frame,
+            **options,  # type: ignore[arg-type]
+        )
     }
+    cost = _PEER_ORIENTATION[task]
     if arm.urdf is None:
         return out  # the peers need a URDF
     for peer in peers:
@@ -77,26 +90,40 @@ def trackers_for(
 
             posture = peer == "pink"
             out[peer] = lambda posture=posture: PinkTracker(  # type: ignore[misc]
-                arm.path(), robot, arm.base, arm.tip, RATE_HZ, posture
+                arm.path(), robot, arm.base, arm.tip, RATE_HZ, posture, cost
             )
         elif peer == "mink":
             from peers.mink_peer import MinkTracker
 
-            out[peer] = lambda: MinkTracker(arm.path(), robot, arm.base, arm.tip, RATE_HZ, True)
+            out[peer] = lambda: MinkTracker(arm.path(), robot, arm.base, arm.tip, RATE_HZ, True, cost)
     return out
 
 
 def evaluate_arm(
-    arm: arm_sets.Arm, peers: list[str], options: dict[str, object], paths: int, seconds: float, seed: int
+    arm: arm_sets.Arm,
+    peers: list[str],
+    options: dict[str, object],
+    paths: int,
+    seconds: float,
+    seed: int,
+    task: str = "pose",
 ) -> dict[str, object]:
-    """Every tracker on the arm's exact paths and hard run."""
+    """Every tracker on the arm's exact paths and hard run (as commands of ``task``)."""
     robot = arm.robot()
     cases = exact_paths(robot, paths, seed=seed, seconds=seconds, rate_hz=RATE_HZ)
     hard = hard_run(robot, cases[0].q0, rate_hz=RATE_HZ)
+    # (a pose reachable as a whole is reachable as any of its tasks)
     final = robustik.ik(robot, hard.targets[-1], q0=cases[0].q0, seed=seed)
-    result: dict[str, object] = {"arm": arm.name, "joints": robot.n, "reachable": bool(final.success)}
+    cases = [task_case(c, task, seed) for c in cases]  # type: ignore[arg-type]
+    hard = task_case(hard, task, seed)  # type: ignore[arg-type]
+    result: dict[str, object] = {
+        "arm": arm.name,
+        "joints": robot.n,
+        "reachable": bool(final.success),
+        "task": task,
+    }
     rows = {}
-    for label, factory in trackers_for(arm, robot, peers, options).items():
+    for label, factory in trackers_for(arm, robot, peers, options, task).items():
         try:
             tracker = factory()
         except (ImportError, RuntimeError) as exc:
@@ -104,8 +131,8 @@ def evaluate_arm(
             continue
         warm = TrackingCase("warm", "exact", cases[0].targets[:30], cases[0].q0, RATE_HZ)
         run_case(tracker, warm)  # compiled code loaded, caches filled
-        exact = summarise(robot, [run_case(tracker, c) for c in cases])
-        hard_summary = summarise(robot, [run_case(tracker, hard)])
+        exact = summarise(robot, [run_case(tracker, c) for c in cases], task=task)  # type: ignore[arg-type]
+        hard_summary = summarise(robot, [run_case(tracker, hard)], task=task)  # type: ignore[arg-type]
         rows[label] = {"exact": asdict(exact), "hard": asdict(hard_summary)}
         print_row(arm.name if len(rows) == 1 else "", label, exact, hard_summary, final.success)
     result["trackers"] = rows
@@ -180,6 +207,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--paths", type=int, default=5)
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--task",
+        choices=sorted(TASKS),
+        default="pose",
+        help="the task: the full pose, the position alone, or the position and the tool's z axis",
+    )
     parser.add_argument("--option", action="append", default=[], help="Controller option NAME=VALUE")
     parser.add_argument("--quick", action="store_true", help="one 1 s path per arm (a smoke test)")
     parser.add_argument("--markdown", type=Path, help="write the table as a Markdown page")
@@ -204,13 +237,18 @@ def main(argv: list[str] | None = None) -> int:
     paths, seconds = (1, 1.0) if args.quick else (args.paths, args.seconds)
     stamp = datetime.date.today().isoformat()
     header = f"{stamp}; {cpu_name()}; {_versions()}."
+    if args.task != "pose":
+        what = "the position alone" if args.task == "position" else "the position and the tool's z axis"
+        header += f" Task: {what} (the commands' other rows at random; rotation figures: " + (
+            "none)." if args.task == "position" else "the angle between the z axes)."
+        )
     if options:
         header += f" Controller options: {options}."
     print(header)
     print(HEADER)
     print(UNITS)
     t0 = time.perf_counter()
-    results = [evaluate_arm(arm, peers, options, paths, seconds, args.seed) for arm in arms]
+    results = [evaluate_arm(arm, peers, options, paths, seconds, args.seed, args.task) for arm in arms]
     print(f"({time.perf_counter() - t0:.0f} s; (u): the hard run's final pose is not reachable)")
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)

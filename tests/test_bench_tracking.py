@@ -49,3 +49,22 @@ def test_benchmark_runs_and_writes_its_table(tmp_path: Path) -> None:
             assert exact["steps"] == 300 and row["hard"]["steps"] == 2700
     page = (tmp_path / "tracking.md").read_text()
     assert page.count("| ur5_urdf (6) |") == 1 and "| robustik |" in page
+
+
+def test_benchmark_runs_a_masked_task(tmp_path: Path) -> None:
+    # The position and the tool's z axis: the peers get the same task (pink's orientation cost per axis).
+    peers = ["pink"] if importlib.util.find_spec("pink") else []
+    args = ["--quick", "--arms", "ur5_urdf", "--peers", ",".join(peers), "--task", "axis"]
+    result = subprocess.run(
+        [sys.executable, str(SCRIPT), *args, "--json", str(tmp_path / "axis.json")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "the position and the tool's z axis" in result.stdout
+    (res,) = json.loads((tmp_path / "axis.json").read_text())["results"]
+    assert res["task"] == "axis" and set(res["trackers"]) == {"robustik", *peers}
+    for row in res["trackers"].values():
+        assert row["exact"]["pos_worst"] < 1e-3 and row["exact"]["rot_worst"] < 1e-2

@@ -677,3 +677,36 @@ def test_a_still_command_blocked_by_a_limit_is_reached_the_other_way_round():
     assert np.all(Q <= robot.upper) and np.all(Q >= robot.lower)
     assert np.all(np.abs(v) <= ctrl.max_speed * (1 + 1e-9))
     assert np.all(np.abs(a) <= ctrl.max_acceleration * (1 + 1e-6))
+
+
+_DEGENERATE_CHAINS = {
+    # One joint whose speed limit is 5e-299 rad/s (its acceleration step underflows).
+    "tiny speed limit": '<joint name="j0" type="revolute"><parent link="l0"/><child link="l1"/>'
+    '<origin xyz="0 0 0" rpy="0 1e154 0"/><axis xyz="0 0 1"/>'
+    '<limit lower="-1" upper="-0.0" velocity="5.073449878487756e-299" effort="1"/></joint>',
+    # A range of 1e308 rad: the distance to the limit over the acceleration step overflows.
+    "huge joint range": '<joint name="j0" type="revolute"><parent link="l0"/><child link="l1"/>'
+    '<origin xyz="0.5 1 0" rpy="0 0 0"/><axis xyz="1 0 0"/>'
+    '<limit lower="-1e308" upper="0" velocity="1" effort="1"/></joint>',
+    # A tip 2e-318 m off the axis: pi / reach overflows.
+    "subnormal reach": '<joint name="j0" type="revolute"><parent link="l0"/><child link="l1"/>'
+    '<origin xyz="2.27432e-318 0 0" rpy="0 0 0"/><axis xyz="0 0 1"/>'
+    '<limit lower="-1" upper="1" velocity="1e200" effort="1"/></joint>',
+}
+
+
+@pytest.mark.parametrize("name", sorted(_DEGENERATE_CHAINS))
+def test_degenerate_chains_step_within_their_limits(name):
+    # Fuzz findings: the step never returned (the braking bound's count of cycles overflowed), or
+    # the task weight overflowed. Each step now returns a command within the limits and the bounds.
+    urdf = f'<robot name="d"><link name="l0"/><link name="l1"/>{_DEGENERATE_CHAINS[name]}</robot>'
+    robot = Robot.from_urdf(urdf)
+    ctrl = Controller(robot)
+    q = robot.mid_q()
+    ctrl.reset(q)
+    target = robot.fk(np.clip(q + 0.5, robot.lower, robot.upper))
+    for _ in range(5):
+        out = ctrl.step(target)
+        assert np.all(np.isfinite(out)) and robot.within_limits(out)
+        assert np.all(np.abs(out - q) <= robot.max_speed / ctrl.rate_hz * (1 + 1e-9) + 1e-300)
+        q = out

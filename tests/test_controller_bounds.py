@@ -36,6 +36,30 @@ def test_braking_step_is_the_largest_step_that_can_stop(delta, rng):
     assert braking_step(0.3, math.inf) == 0.3 and braking_step(math.inf, delta) == math.inf
 
 
+@pytest.mark.parametrize(
+    "d, delta",
+    [
+        (1e308, 1e-4),
+        (1.7e308, 5e-324),
+        (1.0, 1e-301),
+        (1e-3, 1e-40),
+        (1e30, 1.0),
+        (1.0, 0.0),
+        (5e-324, 5e-324),
+    ],
+)
+def test_braking_step_far_from_any_integer_count(d, delta):
+    # d / delta beyond what a float counts (or overflowing): the step returns, within [0, d], and
+    # within sqrt(2 d delta), which the braking sum s + (s - delta) + ... >= s^2 / (2 delta) needs.
+    b = braking_step(d, delta)
+    assert 0.0 <= b <= d
+    root = math.sqrt(2.0) * math.sqrt(d) * math.sqrt(delta)
+    if delta > 0.0:
+        assert b <= root and b >= 0.99 * min(root, d) - delta
+    else:
+        assert b == 0.0
+
+
 def test_bounds_hold_and_are_never_empty_along_random_motions(rng):
     n = 5
     lower, upper = -np.ones(n), np.ones(n)

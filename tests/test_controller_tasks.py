@@ -96,6 +96,70 @@ def test_position_and_tool_axis_leave_the_roll_free(ur5):
     assert abs(roll) < 0.05  # the roll of 0.4 rad is not followed
 
 
+@pytest.mark.parametrize("tool", [True, False])
+@pytest.mark.parametrize("free", [0, 1, 2])
+def test_a_free_rotation_axis_is_corrected_by_the_least_rotation(rng, tool, free):
+    """The rotation error of a task with one rotation axis free: the least rotation (found by a
+    search over the free turn, scipy) that brings the arm onto the target's family of poses."""
+    from scipy.optimize import minimize_scalar
+
+    from robustik.controller.task import free_axis_error_into
+
+    mask = np.ones(6)
+    mask[3 + free] = 0.0
+    a = np.eye(3)[free]
+    for trial in range(20):
+        R = so3_exp(rng.normal(size=3))
+        tilt = 3.0 if trial == 0 else rng.uniform(0.0, 2.5)  # (first: nearly turned over)
+        Rt = so3_exp(rng.normal(size=3)) if trial % 2 else R @ so3_exp(tilt * np.cross(a, rng.normal(size=3)))
+        T, Tt = np.eye(4), np.eye(4)
+        T[:3, :3], Tt[:3, :3] = R, Rt
+
+        def candidate(phi, R=R, Rt=Rt):  # the correction to the target turned by phi about the free axis
+            turn = so3_exp(phi * a)
+            return so3_log(R.T @ Rt @ turn) if tool else so3_log(turn @ Rt @ R.T)
+
+        best = min(
+            (
+                minimize_scalar(
+                    lambda p: np.linalg.norm(candidate(p)),
+                    bounds=(c - 1.0, c + 1.0),
+                    method="bounded",
+                    options={"xatol": 1e-12},
+                )
+                for c in np.linspace(-math.pi, math.pi, 7)
+            ),
+            key=lambda r: r.fun,
+        )
+        et = np.full(6, 7.0)
+        free_axis_error_into(T, Tt, tool, mask, et)
+        np.testing.assert_allclose(et[3:], candidate(best.x), atol=1e-6)
+        assert abs(et[3 + free]) < 1e-12 and np.all(et[:3] == 7.0)  # (the position rows untouched)
+    # Two rotation rows free: log(E)'s rows as they were.
+    et = np.full(6, 7.0)
+    free_axis_error_into(T, Tt, tool, np.array([1, 1, 1, 0, 0, 1.0]), et)
+    assert np.all(et == 7.0)
+
+
+def test_the_roll_of_an_axis_task_does_not_slow_its_tracking(ur5):
+    """Position and tool z axis along an exact path, the commands rolled by 3 rad: as exact as the
+    same path unrolled (the roll in log(E)'s rows would turn each axis correction by 1.5 rad)."""
+    q_path = Q_UR5 + np.outer(np.sin(np.linspace(0.0, 2 * math.pi, 300)), [0.3, -0.2, 0.25, 0.3, -0.3, 0.2])
+    worst = {}
+    for roll in (0.0, 3.0):
+        ctrl = Controller(ur5, task_mask=POSITION_AXIS, task_frame="tool")
+        ctrl.reset(q_path[0])
+        err = []
+        for q in q_path:
+            target = ur5.fk(q) @ rotz(roll)
+            T = ur5.fk(ctrl.step(target))
+            err.append(
+                max(np.linalg.norm(T[:3, 3] - target[:3, 3]), math.acos(min(1.0, T[:3, 2] @ target[:3, 2])))
+            )
+        worst[roll] = max(err)
+    assert worst[3.0] <= 2 * worst[0.0] + 1e-9
+
+
 def test_the_tool_frame_with_every_row_is_the_base_frame_task(ur5):
     a, b = Controller(ur5), Controller(ur5, task_frame="tool")
     a.reset(Q_UR5)

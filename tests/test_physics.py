@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from robustik import ModelError, Paper, Robot, robots
+from robustik import InvalidParameter, ModelError, Paper, Robot, robots
 from robustik.controller import Controller
 from robustik.model import Joint, Mimic
 from robustik.robots.external import ARMS
@@ -101,7 +101,9 @@ def test_run_with_physics_lags_by_two_zeta_over_omega():
     assert set(track.to_dict()) >= {"pos_max", "lag", "overshoot", "saturation"}
 
 
-def test_runner_hands_the_measured_positions_to_sync(monkeypatch):
+@pytest.mark.parametrize("offset, synced", [(1e-3, False), (0.1, True)])
+def test_runner_hands_a_departed_arm_to_sync(monkeypatch, offset, synced):
+    # A servo's small lag is not fed back (the commands must lead it); an arm that departed is.
     robot = robots.planar((1.0, 0.7))
     sc = build_scenario(Workspace(robot, seed=0, builtin_regions=False), "track", quick=True, seed=0)
     seen = []
@@ -111,13 +113,18 @@ def test_runner_hands_the_measured_positions_to_sync(monkeypatch):
             self.q0 = q0
 
         def follow(self, q):
-            return q + 1e-3
+            return q + offset
 
     monkeypatch.setattr(Controller, "sync", lambda self, q: seen.append(np.array(q)), raising=False)
     run = run_scenario(robot, None, sc, slave=Offset())
-    assert len(seen) == sc.steps
-    np.testing.assert_array_equal(np.array(seen), run.q_measured)
-    np.testing.assert_allclose(run.q_measured, run.q + 1e-3)
+    np.testing.assert_allclose(run.q_measured, run.q + offset)
+    if synced:
+        assert len(seen) == sc.steps
+        np.testing.assert_array_equal(np.array(seen), run.q_measured)
+    else:
+        assert seen == []
+    with pytest.raises(InvalidParameter, match="resync"):
+        run_scenario(robot, None, sc, slave=Offset(), resync=float("nan"))
 
 
 def test_errors():

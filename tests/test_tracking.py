@@ -17,6 +17,7 @@ from robustik.sim.tracking import (
     hard_run,
     run_case,
     summarise,
+    task_case,
     time_warp,
 )
 from robustik.spatial import pose_error, so3_log
@@ -158,6 +159,34 @@ def test_summary_counts_an_over_acceleration_exactly():
     assert s.accel_violations == 1 and s.speed_violations == 0
     assert s.peak_acceleration == pytest.approx(1.2 * accel[0], rel=1e-9)
     assert s.peak_acceleration_ratio == pytest.approx(1.2, rel=1e-9)
+
+
+def test_task_cases_keep_their_task_part_and_are_scored_on_it():
+    robot = robots.ur5()
+    case = exact_paths(robot, 1, seconds=1.0)[0]
+    exact = robot.fk(case.q_reference)
+    position = task_case(case, "position", seed=3)
+    axis = task_case(case, "axis", seed=3)
+    assert task_case(case, "pose") is case
+    for other in (position, axis):  # the positions are the path's own
+        np.testing.assert_array_equal(other.targets[:, :3, 3], case.targets[:, :3, 3])
+    # position: one orientation for the whole path, not the path's
+    R = position.targets[:, :3, :3]
+    np.testing.assert_array_equal(R, np.broadcast_to(R[0], R.shape))
+    assert np.linalg.norm(so3_log(R[0] @ exact[0, :3, :3].T)) > 1e-3
+    # axis: the path's z axes, rolled about them by one angle
+    np.testing.assert_allclose(axis.targets[:, :3, 2], exact[:, :3, 2], atol=1e-12)
+    roll = np.einsum("kij,kjl->kil", exact[:, :3, :3].transpose(0, 2, 1), axis.targets[:, :3, :3])
+    np.testing.assert_allclose(roll, np.broadcast_to(roll[0], roll.shape), atol=1e-12)
+    assert abs(math.atan2(roll[0, 1, 0], roll[0, 0, 0])) > 1e-3
+    # The reference path is exact for either task by its own score, and not as a full pose.
+    for task, other in (("position", position), ("axis", axis)):
+        run = run_case(Replay(case.q_reference), other)
+        scored = summarise(robot, [run], task=task)
+        assert scored.pos_worst < 1e-12 and scored.rot_worst < 1e-7
+        assert summarise(robot, [run]).rot_worst > 1e-3
+    with pytest.raises(InvalidParameter, match="unknown task"):
+        task_case(case, "elbow")  # type: ignore[arg-type]
 
 
 def test_summarise_needs_runs():

@@ -54,8 +54,16 @@ class MinkTracker:
     """
 
     def __init__(
-        self, path: Path, robot: Robot, base: str | None, tip: str, rate_hz: float, posture: bool
+        self,
+        path: Path,
+        robot: Robot,
+        base: str | None,
+        tip: str,
+        rate_hz: float,
+        posture: bool,
+        orientation_cost: float | tuple[float, float, float] = 1.0,
     ) -> None:
+        self.orientation_cost = orientation_cost
         import mink
         import mujoco
 
@@ -100,7 +108,9 @@ class MinkTracker:
         qpos = np.zeros(self.model.nq)
         qpos[self._slots] = q0
         self._configuration = mink.Configuration(self.model, qpos)
-        self._task = mink.FrameTask(self.tip, "body", position_cost=1.0, orientation_cost=1.0)
+        self._task = mink.FrameTask(
+            self.tip, "body", position_cost=1.0, orientation_cost=self.orientation_cost
+        )
         self._tasks = [self._task]
         if self.posture:
             posture = mink.PostureTask(self.model, cost=1e-3)

@@ -30,10 +30,19 @@ class PinkTracker:
         tip: The tip link (a frame of the pinocchio model).
         rate_hz: Control rate [Hz].
         posture: Whether to add the posture task.
+        orientation_cost: The frame task's orientation cost: 1, 0 (position only) or one per axis
+            of the tip frame (``(1, 1, 0)``: the roll about its z axis free).
     """
 
     def __init__(
-        self, path: Path, robot: Robot, base: str | None, tip: str, rate_hz: float, posture: bool
+        self,
+        path: Path,
+        robot: Robot,
+        base: str | None,
+        tip: str,
+        rate_hz: float,
+        posture: bool,
+        orientation_cost: float | tuple[float, float, float] = 1.0,
     ) -> None:
         import pinocchio as pin
         from pink.limits import ConfigurationLimit, VelocityLimit
@@ -49,6 +58,7 @@ class PinkTracker:
         self.tip = tip
         self.dt = 1.0 / rate_hz
         self.posture = posture
+        self.orientation_cost = orientation_cost
         self.failures = 0
         self._robot = robot
         self._slots = []  # (index in q, continuous?) per robustik joint
@@ -102,7 +112,7 @@ class PinkTracker:
 
         qp = self._to_pin(q0)
         self._configuration = Configuration(self.model, self.data, qp)
-        self._task = FrameTask(self.tip, position_cost=1.0, orientation_cost=1.0)
+        self._task = FrameTask(self.tip, position_cost=1.0, orientation_cost=self.orientation_cost)
         self._tasks = [self._task]
         if self.posture:
             self._posture = PostureTask(cost=1e-3)

@@ -43,6 +43,9 @@ RELAXED_SPEED = 2
 """Its speed bound was dropped too: the joint returns inside its limits faster (flag)."""
 
 
+_EXACT_M = 2.0**40  # the largest 2 m + 1 counted in integers (its square, times delta, stays exact)
+
+
 @nb.njit(cache=True, inline="always")
 def braking_step(d: float, delta: float) -> float:
     r"""The largest step s >= 0 from which steps falling by ``delta`` per cycle stop within ``d``.
@@ -63,7 +66,14 @@ def braking_step(d: float, delta: float) -> float:
         return 0.0
     if not math.isfinite(d) or not math.isfinite(delta):
         return d
-    m = math.floor((math.sqrt(1.0 + 8.0 * d / delta) - 1.0) * 0.5)
+    if not delta > 0.0:  # (an underflow of a tiny limit) the step cannot change: it stays at rest
+        return 0.0
+    x = math.sqrt(1.0 + 8.0 * (d / delta))
+    if not x < _EXACT_M:
+        # m beyond what a float counts exactly (or d / delta overflowed): B = sqrt(2 d delta) to the
+        # first order in 1 / m, kept below it by more than the rounding of the formula.
+        return min(math.sqrt(2.0) * math.sqrt(d) * math.sqrt(delta) * (1.0 - 1e-9), d)
+    m = math.floor((x - 1.0) * 0.5)
     # Rounding may put d just outside [m (m + 1), (m + 1) (m + 2)) delta / 2: move m to its interval.
     while m > 0 and 0.5 * m * (m + 1) * delta > d:
         m -= 1

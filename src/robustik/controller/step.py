@@ -66,6 +66,7 @@ from robustik.controller.task import (
     budget_and_brake,
     check_command,
     command_motion_into,
+    free_axis_error_into,
     from_task_frame_into,
     pack_jacobian_into,
     pack_rows_into,
@@ -407,6 +408,7 @@ def _task_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params) -> int:
     k = task_rows_into(pr.mask, pr.wx, sc.rows, sc.wk)
     sc.out[O_ROWS] = k
     to_task_frame_into(sc.T, tool, pr.mask, sc.e, sc.et)
+    free_axis_error_into(sc.T, Tt, tool, pr.mask, sc.et)
     to_task_frame_into(sc.T, tool, pr.mask, sc.f, sc.ft)
     shortened, split = task_step(
         sc.et, sc.ft, st.memory[M_LEFT_ERROR] != 0.0, s[S_MAX_POS], s[S_MAX_ROT], sc.fb, sc.dx
@@ -836,6 +838,7 @@ def _refine_stage(
             break
         pose_error_into(target, sc.T, sc.e2)
         to_task_frame_into(sc.T, tool, pr.mask, sc.e2, sc.e2)
+        free_axis_error_into(sc.T, target, tool, pr.mask, sc.e2)
         pack_rows_into(sc.e2, sc.rows, k, sc.e2k)
         err = 0.0
         for i in range(k):

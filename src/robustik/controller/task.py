@@ -110,6 +110,60 @@ def to_task_frame_into(T: FloatArray, tool: bool, mask: FloatArray, v: FloatArra
 
 
 @nb.njit(cache=True, inline="always")
+def free_axis_error_into(T: FloatArray, Tt: FloatArray, tool: bool, mask: FloatArray, et: FloatArray) -> None:
+    """The rotation rows of ``et`` as the swing error when the task leaves one rotation axis free.
+
+    Of the error rotation ``E`` (``R^T R*`` in the tool frame, ``R* R^T`` in the base frame) the
+    task asks for the part that is not a turn about the free axis ``a``: ``E = S Tw_a`` (tool; ``Tw_a S``
+    in the base frame), ``S`` the least rotation that brings ``a`` where ``E`` brings it. Its
+    rotation vector is ``theta w / |w|``, ``w = a x E a`` (``E^T a x a`` in the base frame),
+    ``theta`` the angle between the two: perpendicular to ``a`` by construction, it points the
+    correction at the axis itself. The rows of ``log(E)`` would not: for a turn of ``phi`` about
+    ``a`` on top of a tilt, they turn the tilt's correction by about ``phi / 2`` (a quarter turn at
+    ``phi = pi``), and the arm spirals onto its axis. Other masks leave ``et`` as it is.
+    """
+    free = -1
+    for i in range(3, 6):
+        if not mask[i] > 0.0:
+            if free >= 0:
+                return  # two or three rotation rows free: log(E)'s rows as they are
+            free = i - 3
+    if free < 0:
+        return
+    # v = E a (tool: R^T R*[:, a]) or E^T a (base: R R*[a, :]); w = a x v (tool) or v x a (base).
+    v0, v1, v2 = 0.0, 0.0, 0.0
+    for r in range(3):
+        if tool:
+            x = T[0, r] * Tt[0, free] + T[1, r] * Tt[1, free] + T[2, r] * Tt[2, free]
+        else:
+            x = T[r, 0] * Tt[free, 0] + T[r, 1] * Tt[free, 1] + T[r, 2] * Tt[free, 2]
+        if r == 0:
+            v0 = x
+        elif r == 1:
+            v1 = x
+        else:
+            v2 = x
+    sign = 1.0 if tool else -1.0
+    if free == 0:
+        w0, w1, w2, c = 0.0, -v2, v1, v0
+    elif free == 1:
+        w0, w1, w2, c = v2, 0.0, -v0, v1
+    else:
+        w0, w1, w2, c = -v1, v0, 0.0, v2
+    sn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    angle = math.atan2(sn, c)
+    if sn > 1e-300:
+        g = sign * angle / sn
+        et[3], et[4], et[5] = g * w0, g * w1, g * w2
+    elif c < 0.0:  # the axis turned over: half a turn about any perpendicular axis
+        other = (free + 1) % 3
+        for r in range(3):
+            et[3 + r] = math.pi if r == other else 0.0
+    else:
+        et[3], et[4], et[5] = 0.0, 0.0, 0.0
+
+
+@nb.njit(cache=True, inline="always")
 def from_task_frame_into(T: FloatArray, tool: bool, v: FloatArray, out: FloatArray) -> None:
     """``out``: the task-frame ``v`` (6,) in the base frame (turned by R in the tool frame)."""
     for part in (0, 3):

@@ -141,13 +141,17 @@ everywhere. Tuned on the tuning set of the tracking evaluation (``benchmarks/arm
 are in ``docs/method.md``)."""
 
 
+_TINY_REACH = 1e-9  # [m]
+
+
 def default_task_weights(robot: Robot) -> FloatArray:
     """Equation (30): ``wx = (NORM, NORM, NORM, 1, 1, 1)``, NORM = pi / reach [1/m].
 
     A position error of one reach then weighs as much as a rotation error of pi: the weighted task
-    is dimensionless.
+    is dimensionless. A chain that reaches less than a nanometre (its tip on its axes) weighs its
+    position rows 1 [1/m] (pi / reach would overflow, or its square, for a subnormal reach).
     """
-    norm = math.pi / robot.reach if robot.reach > 0.0 else 1.0
+    norm = math.pi / robot.reach if robot.reach > _TINY_REACH else 1.0
     return np.array([norm, norm, norm, 1.0, 1.0, 1.0])
 
 

@@ -125,6 +125,7 @@ def run_scenario(
     scenario: Scenario,
     slave: Slave | None = None,
     label: str | None = None,
+    resync: float = 0.05,
     **controller_options: object,
 ) -> Run:
     """Run a scenario in closed loop and record every step.
@@ -135,8 +136,13 @@ def run_scenario(
             controller's default.
         scenario: The commands.
         slave: An arm that follows the commands (a physics simulation); its measured positions are
-            recorded, and handed to the controller's ``sync`` where the controller has one.
+            recorded, and handed to the controller's ``sync`` (where the controller has one) when
+            they are further than ``resync`` from the command.
         label: The run's name in tables (``Run.scheme``); default the scheme's class name.
+        resync: The departure from the command, in rad or m at any joint, beyond which the measured
+            arm re-seeds the controller (a blocked or disturbed arm). A servo's ordinary lag stays
+            below it: a position servo's commands must lead it, and re-seeding every cycle from a
+            lagging arm would make the commands lag too.
         **controller_options: Passed on to :class:`~robustik.Controller` (``solve``,
             ``max_speed``, ``max_acceleration``, ``max_linear_speed``, ``correction_budget``,
             ``redundancy``, ...); the rate is the scenario's.
@@ -145,8 +151,11 @@ def run_scenario(
         The :class:`Run`.
 
     Raises:
-        InvalidParameter: a scenario built for another number of joints.
+        InvalidParameter: a scenario built for another number of joints, or a ``resync`` that is
+            not a positive number.
     """
+    if not (isinstance(resync, (int, float)) and resync > 0.0):  # NaN fails too
+        raise InvalidParameter(f"resync must be a positive number, got {resync!r}")
     if scenario.q0.shape != (robot.n,):
         raise InvalidParameter(
             f"scenario {scenario.name!r} has {scenario.q0.size} joints, {robot.name} {robot.n}"
@@ -185,8 +194,8 @@ def run_scenario(
         rec = ctrl.last
         if measured is not None:
             measured[i] = slave.follow(rec.q)  # type: ignore[union-attr]
-            if sync is not None:  # the controller carries on from the measured arm
-                sync(measured[i])
+            if sync is not None and float(np.max(np.abs(measured[i] - rec.q))) > resync:
+                sync(measured[i])  # the arm departed from the command: carry on from where it is
         step_ns[i] = t1 - t0
         q[i] = rec.q
         dq[i] = rec.dq

@@ -13,6 +13,12 @@ Two kinds of case, both built from the robot alone with a fixed seed:
     the tool about its own z axis over 1 s, then a 2 s hold. The figure of merit is the error at the
     end of the hold, where the final pose is reachable (``robustik.ik`` with restarts solves it).
 
+Both can be run as another task than the full pose (:data:`TASKS`, :func:`task_case`): ``position``,
+the position alone, each path's commands given one random orientation that the task ignores; and
+``axis``, the position and the tool's z axis with the roll about it free, each path's commands rolled
+by one random angle. The rotation figures are then the angle between the z axes (``axis``) or not
+scored (``position``).
+
 A controller enters through the :class:`Tracker` protocol (``reset(q0)``, ``step(T) -> q``), so
 the library's :class:`~robustik.Controller` and any peer (pink, mink, ...) run the same commands and
 are scored by the same code, :func:`summarise`, from the joint commands they return: the
@@ -37,6 +43,7 @@ from robustik.spatial import FloatArray, pose_error, so3_exp
 
 __all__ = [
     "DEFAULT_ACCELERATION_TIME",
+    "TASKS",
     "CaseRun",
     "Summary",
     "Tracker",
@@ -47,8 +54,17 @@ __all__ = [
     "hard_run",
     "run_case",
     "summarise",
+    "task_case",
     "time_warp",
 ]
+
+Task = Literal["pose", "position", "axis"]
+TASKS: dict[str, tuple[tuple[float, ...], Literal["base", "tool"]]] = {
+    "pose": ((1.0, 1.0, 1.0, 1.0, 1.0, 1.0), "base"),
+    "position": ((1.0, 1.0, 1.0, 0.0, 0.0, 0.0), "base"),
+    "axis": ((1.0, 1.0, 1.0, 1.0, 1.0, 0.0), "tool"),
+}
+"""The task kinds of the evaluation: the controller's ``task_mask`` and ``task_frame`` for each."""
 
 DEFAULT_ACCELERATION_TIME = 0.1
 """[s] The evaluation's acceleration limit of a joint is its speed limit over this time (a joint
@@ -238,6 +254,38 @@ def exact_paths(
     return cases
 
 
+def task_case(case: TrackingCase, task: Task, seed: int = 0) -> TrackingCase:
+    """``case`` as commands of another task (see the module docstring); ``pose`` returns it as it is.
+
+    ``position``: every command gets one random orientation (seeded); ``axis``: every command is
+    rolled about its own z axis by one random angle in (-pi, pi]. Either way the task's part of
+    each command is unchanged, so a path the arm follows exactly stays one.
+    """
+    if task not in TASKS:
+        raise InvalidParameter(f"unknown task {task!r}; tasks: {sorted(TASKS)}")
+    if task == "pose":
+        return case
+    rng = np.random.default_rng([seed, _name_seed(case.name)])
+    targets = case.targets.copy()
+    if task == "position":
+        axis = rng.normal(size=3)
+        R = so3_exp(rng.uniform(0.0, math.pi) * axis / np.linalg.norm(axis))
+        targets[:, :3, :3] = R
+    else:
+        roll = so3_exp([0.0, 0.0, rng.uniform(-math.pi, math.pi)])
+        targets[:, :3, :3] = targets[:, :3, :3] @ roll
+    return TrackingCase(
+        f"{case.name}-{task}", case.kind, targets, case.q0, case.rate_hz, case.q_reference, case.hold_start
+    )
+
+
+def _name_seed(text: str) -> int:
+    """A stable seed from a name (Python's own hash of a str changes from run to run)."""
+    import zlib
+
+    return zlib.crc32(text.encode())
+
+
 def _smooth(count: int) -> FloatArray:
     """(count,) the minimum-jerk profile at 1/count ... 1."""
     s = (np.arange(count) + 1.0) / count
@@ -419,6 +467,7 @@ def summarise(
     runs: Sequence[CaseRun],
     max_speed: npt.ArrayLike | None = None,
     max_acceleration: npt.ArrayLike | None = None,
+    task: Task = "pose",
 ) -> Summary:
     """Score a tracker's runs (one arm) by the joint commands it returned.
 
@@ -427,6 +476,8 @@ def summarise(
         runs: The runs, one per case.
         max_speed: (n,) speed limits; default the robot's (:func:`default_speed_limits`).
         max_acceleration: (n,) acceleration limits; default :func:`default_acceleration_limits`.
+        task: The task the commands were for: ``axis`` scores the rotation as the angle between
+            the commanded and the reached z axes, ``position`` scores no rotation (0).
 
     Returns:
         The :class:`Summary`.
@@ -448,9 +499,16 @@ def summarise(
         finite = np.all(np.isfinite(q), axis=1)
         nonfinite += int(np.count_nonzero(~finite))
         qf = _hold_nonfinite(q, finite, run.case.q0)
-        err = pose_error(run.case.targets, robot.fk(qf))
+        reached = robot.fk(qf)
+        err = pose_error(run.case.targets, reached)
         p = np.linalg.norm(err[:, :3], axis=1)
-        r = np.linalg.norm(err[:, 3:], axis=1)
+        if task == "axis":
+            cosine = np.einsum("ij,ij->i", run.case.targets[:, :3, 2], reached[:, :3, 2])
+            r = np.arccos(np.clip(cosine, -1.0, 1.0))
+        elif task == "position":
+            r = np.zeros_like(p)
+        else:
+            r = np.linalg.norm(err[:, 3:], axis=1)
         pos.append(np.where(finite, p, np.inf))
         rot.append(np.where(finite, r, np.inf))
         outside = np.any((q < robot.lower - _LIMIT_TOL) | (q > robot.upper + _LIMIT_TOL), axis=1)
