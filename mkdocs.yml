@@ -29,6 +29,8 @@ nav:
       - Start-up time: benchmarks/startup.md
       - Position IK against peers: benchmarks/ik.md
       - Tracking against pink and mink: tracking.md
+      - Tracking, position and tool axis: tracking-axis.md
+      - Tracking, position alone: tracking-position.md
       - The demo's figures: benchmarks/demo.md
       - Recorded figures: benchmarks/recorded.md
   - API reference:
