@@ -396,3 +396,44 @@ def test_step_into_matches_step_and_gives_the_velocity(ur5):
     for bad in (np.empty(ur5.n, dtype=np.float32), np.empty(ur5.n + 1), np.empty((ur5.n, 1))):
         with pytest.raises(InvalidInput):
             b.step_into(T0, bad)
+
+
+def _locked(robot, j):
+    """``robot`` with joint j fixed at 0 (its origin folded into the next joint's)."""
+    import dataclasses
+
+    from robustik import Robot
+
+    js = list(robot.joints)
+    js[j + 1] = dataclasses.replace(js[j + 1], origin=js[j].origin @ js[j + 1].origin)
+    del js[j]
+    return Robot(js, tip=robot.tip, name=f"{robot.name}-locked")
+
+
+def test_a_structural_zero_of_the_task_is_not_watched(rng):
+    """A 5-joint arm whose last joint rolls about the tool's z axis: in a task of the position and
+    that axis its column is zero at every configuration. The default scheme watches the other four
+    singular values (numpy's SVD of the tool-frame rows is the oracle), and along an exact path the
+    step is undamped and exact."""
+    arm = _locked(robots.ur5(), 3)
+    ctrl = Controller(arm, task_mask=POSITION_AXIS, task_frame="tool")
+    assert len(ctrl.scheme.region_names) == 4
+    assert len(Controller(arm).scheme.region_names) == 5  # the full pose has no structural zero
+    from robustik.schemes import SingularValues
+
+    for bad in (0, 6, 2.5, "4"):
+        with pytest.raises(InvalidParameter, match="regions"):
+            SingularValues(arm, edge=0.1, regions=bad)
+    for q in arm.random_q(rng, 5):
+        T, J = arm.fk_jacobian(q)
+        R = T[:3, :3]
+        s = np.linalg.svd(np.vstack([R.T @ J[:3], R.T @ J[3 : 5 + 1]])[:5], compute_uv=False)
+        assert s[4] < 1e-12 * s[0] and s[3] > 1e-6 * s[0]
+    q0 = arm.mid_q() + 0.3
+    path = q0 + np.outer(0.5 - 0.5 * np.cos(np.linspace(0.0, 2 * math.pi, 600)), [0.2, -0.15, 0.2, 0.2, 0.3])
+    ctrl.reset(path[0])
+    for q in path:
+        target = arm.fk(q) @ rotz(0.7)
+        T = arm.fk(ctrl.step(target))
+        assert ctrl.last.damping == 0.0
+        assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < 1e-9

@@ -210,7 +210,11 @@ def _same_geometry(a: Robot, b: Robot) -> bool:
 
 
 def default_scheme(
-    robot: Robot, *, task_mask: npt.ArrayLike | None = None, frames: FloatArray | None = None
+    robot: Robot,
+    *,
+    task_mask: npt.ArrayLike | None = None,
+    frames: FloatArray | None = None,
+    task_frame: Literal["base", "tool"] = "base",
 ) -> Scheme:
     """The controller's default scheme: damping for conditioning only (the bounds do the limiting).
 
@@ -220,9 +224,10 @@ def default_scheme(
     <robustik.schemes.Paper.conditioning>`, the paper's geometric regions narrowed to the same
     criterion, did as well on the Puma 560 and missed a singularity of the UR5 that its regions do
     not describe: ``docs/method.md``.) With a task mask, or another controlled frame than the tip
-    (``frames``), the edge is set from the singular values of that task.
+    (``frames``), the edge is set from the singular values of that task (its rows in the frame
+    ``task_frame``), and a singular value that is zero at every configuration is not watched.
     """
-    return SingularValues.conditioning(robot, task_mask=task_mask, frames=frames)
+    return SingularValues.conditioning(robot, task_mask=task_mask, frames=frames, task_frame=task_frame)
 
 
 def _task_mask(value: npt.ArrayLike, error: type[Exception]) -> FloatArray:
@@ -365,7 +370,12 @@ class Controller:
         self.task_frame = task_frame
         self.link = link
         self.scheme: Scheme = (
-            default_scheme(robot, task_mask=mask, frames=None if frames is robot._frames else frames)
+            default_scheme(
+                robot,
+                task_mask=mask,
+                frames=None if frames is robot._frames else frames,
+                task_frame=task_frame,
+            )
             if scheme is None
             else scheme
         )

@@ -12,6 +12,7 @@ Jacobi, :func:`jacobi_svd_into`, accurate for the small singular values that mat
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -45,9 +46,15 @@ __all__ = [
 
 
 _NO_AXES = np.empty((0, 6))
+_STRUCTURAL_ZERO = 1e-9  # a typical singular value below this fraction of the largest is a structural zero
 
 
-def typical_singular_values(robot: Robot, wx: FloatArray, frames: FloatArray | None = None) -> FloatArray:
+def typical_singular_values(
+    robot: Robot,
+    wx: FloatArray,
+    frames: FloatArray | None = None,
+    task_frame: Literal["base", "tool"] = "base",
+) -> FloatArray:
     """The median over 256 seeded random in-limit configurations of each singular value of W_x J.
 
     Args:
@@ -55,6 +62,8 @@ def typical_singular_values(robot: Robot, wx: FloatArray, frames: FloatArray | N
         wx: (6,) task weights (a row of weight 0 is left out of the task).
         frames: The chain of another frame than the tip (:meth:`Robot.link_chain
             <robustik.model.Robot.link_chain>`), whose Jacobian is meant.
+        task_frame: The rows' frame: the base's, or the controlled frame's own axes (``"tool"``:
+            both parts of J turned by R^T, as the controller's ``task_frame``).
 
     Returns:
         (min(6, n),) medians, largest first.
@@ -62,12 +71,17 @@ def typical_singular_values(robot: Robot, wx: FloatArray, frames: FloatArray | N
     rng = np.random.default_rng(_SEED)
     Q = robot.random_q(rng, _SAMPLES)
     if frames is None:
-        J = robot.jacobian(Q)
+        T, J = robot.fk_jacobian(Q)
     else:
         J = np.empty((_SAMPLES, 6, robot.n))
-        T = np.empty((4, 4))
+        T = np.empty((_SAMPLES, 4, 4))
         for i in range(_SAMPLES):
-            chain_single(frames, Q[i], T, J[i], _NO_AXES)
+            chain_single(frames, Q[i], T[i], J[i], _NO_AXES)
+    if task_frame == "tool":
+        Rt = np.swapaxes(T[:, :3, :3], 1, 2)
+        J = np.concatenate([Rt @ J[:, :3], Rt @ J[:, 3:]], axis=1)
+    elif task_frame != "base":
+        raise InvalidParameter(f"task_frame must be 'base' or 'tool', got {task_frame!r}")
     s = np.linalg.svd(wx[None, :, None] * J, compute_uv=False)
     return np.asarray(np.median(s, axis=0))
 
@@ -114,6 +128,10 @@ class SingularValues(RampedScheme):
         directional_weights: As for :class:`~robustik.schemes.Paper` (keyword only): here the
             distance of a region is its singular value.
         task_weights: (k,) task weights (keyword only); ``None`` for (30). With k != 6 give ``edge``.
+        regions: How many singular values are watched, the largest first (default ``min(k, n)``):
+            fewer for a task whose weighted Jacobian is rank deficient at every configuration (a
+            structural zero, such as a 5-joint arm's roll in a task of its position and roll axis),
+            which no damping conditions.
 
     Raises:
         InvalidParameter: a parameter out of its domain.
@@ -122,6 +140,7 @@ class SingularValues(RampedScheme):
     edge: float | None = None
     edge_ratio: float = 0.05
     component_threshold: float = 0.3
+    regions: int | None = None
     _kind = SINGULAR_VALUES
 
     def _prepare_regions(self) -> tuple[str, ...]:
@@ -139,7 +158,12 @@ class SingularValues(RampedScheme):
             raise InvalidParameter(f"component_threshold must be in (0, 1], got {self.component_threshold}")
         self._set("edge", edge)
         self._set("component_threshold", t)
-        return tuple(f"sigma_{r + 1}" for r in range(min(k, n)))
+        count = min(k, n)
+        if self.regions is not None:
+            if not (isinstance(self.regions, (int, np.integer)) and 1 <= self.regions <= count):
+                raise InvalidParameter(f"regions must be an integer in [1, {count}], got {self.regions!r}")
+            count = int(self.regions)
+        return tuple(f"sigma_{r + 1}" for r in range(count))
 
     @classmethod
     def conditioning(
@@ -149,6 +173,7 @@ class SingularValues(RampedScheme):
         ratio: float = CONDITIONING_RATIO,
         task_mask: npt.ArrayLike | None = None,
         frames: FloatArray | None = None,
+        task_frame: Literal["base", "tool"] = "base",
     ) -> SingularValues:
         """The controller's default for robots without built-in regions: damping for conditioning only.
 
@@ -165,12 +190,21 @@ class SingularValues(RampedScheme):
                 singular value is that of the rows in the task.
             frames: The chain of the controlled frame when it is not the tip (the controller's
                 ``link``; :meth:`Robot.link_chain <robustik.model.Robot.link_chain>`).
+            task_frame: The frame of the mask's rows (the controller's ``task_frame``).
+
+        The singular values that are zero at every configuration (below 1e-9 of the largest in
+        all but a few samples: a structural rank deficiency of the task) are not watched
+        (``regions``): no damping conditions them, and watching them would damp every step.
         """
         wx = default_task_weights(robot)
         if task_mask is not None:
             wx = wx * np.asarray(task_mask, dtype=float)
-        edge = check_positive(ratio, "ratio") * float(typical_singular_values(robot, wx, frames)[0])
-        return cls(robot, edge=edge, damping_max=edge * edge, weight_min_singular=1.0)
+        typical = typical_singular_values(robot, wx, frames, task_frame)
+        edge = check_positive(ratio, "ratio") * float(typical[0])
+        # The task's rank: its structural zeros (a rank deficiency at every configuration) are not
+        # watched; they would damp every step.
+        rank = max(1, int(np.count_nonzero(typical > _STRUCTURAL_ZERO * typical[0])))
+        return cls(robot, edge=edge, damping_max=edge * edge, weight_min_singular=1.0, regions=rank)
 
     def _work_size(self) -> int:
         return int(singular_values_work_size(self._wx.shape[0], self.robot.n))
