@@ -146,12 +146,12 @@ def pinocchio_step_factory(
     return step
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=100_000)
     parser.add_argument("--peer-steps", type=int, default=3_000, help="steps of the slower peers")
     parser.add_argument("--arms", default="ur10,panda_urdf,xarm7,puma560", help="arms of benchmarks/arms.py")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
 
     import numba
 
@@ -206,7 +206,8 @@ def main() -> None:
         for label, (p50, p99, mx) in results.items():
             print(f"  {label:26} {p50:8.2f} {p99:8.2f} {mx:9.1f}   x{p50 / ours[0]:5.1f} of ours (p50)")
     print("Goals (6-7 joint URDF arms): ours p50 <= 5 µs, p99 <= 10 µs, >= 40x pink's median.")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -151,3 +151,11 @@ def test_tracik_adapter_sets_the_panda_limits_it_misreads(tmp_path: Path) -> Non
     q = np.array([peer.solve(T, q0) for T, q0 in zip(targets, seeds, strict=True)])
     _, solved, inside = _judge(robot, targets, q, np.zeros(20), 1e-5, 1.0)
     assert solved >= 0.9 and inside == solved  # every answer it gives lies within the limits
+
+
+def test_bench_runs_the_controller_benchmarks_too(tmp_path: Path, capsys) -> None:
+    argv = ["bench", "tracking", "--quick", "--arms", "ur5_urdf", "--peers", ""]
+    assert cli.main([*argv, "--json", str(tmp_path / "t.json")]) == 0
+    assert "ur5_urdf" in capsys.readouterr().out and (tmp_path / "t.json").is_file()
+    assert cli.main(["bench", "step", "--steps", "300", "--peer-steps", "30", "--arms", "puma560"]) == 0
+    assert "puma560 (6 joints" in capsys.readouterr().out

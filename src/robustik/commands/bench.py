@@ -24,11 +24,17 @@ from robustik.errors import RobustikError
 
 __all__ = ["BENCHMARKS", "PEER_MODULES", "add_parser", "benchmarks_folder", "cpu_name", "run"]
 
-BENCHMARKS = {"ik": ("bench_ik.py", "position IK against TRAC-IK, RTB, Pinocchio, ikpy and KDL")}
+BENCHMARKS = {
+    "ik": ("bench_ik.py", "position IK against TRAC-IK, RTB, Pinocchio, ikpy and KDL"),
+    "tracking": ("bench_tracking.py", "the held-out exact-path tracking evaluation beside pink and mink"),
+    "step": ("bench_step.py", "the control step's time beside pink, numpy and Pinocchio"),
+}
 """Subcommand -> (script in the benchmarks folder, one-line help)."""
 
 PEER_MODULES = ("trac_ik", "roboticstoolbox", "pinocchio", "ikpy")
-"""The peers' modules (of the ``bench`` extra), checked before a run to say what is missing."""
+"""The IK benchmark's peers' modules (of the ``bench`` extra), checked before a run to say what is missing."""
+
+_CONTROLLER_PEERS = ("pink", "mink", "pinocchio")  # the tracking and step benchmarks' peers' modules
 
 _EXTRA = "pip install 'robustik[bench]' (in a source checkout: pip install -e '.[bench]')"
 
@@ -75,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
             "this installation has none: clone the repository, run pip install -e '.[bench]' there "
             "and run robustik bench from it, or set ROBUSTIK_BENCHMARKS to the folder"
         )
-    missing = [m for m in PEER_MODULES if importlib.util.find_spec(m) is None]
+    peers = PEER_MODULES if args.bench == "ik" else _CONTROLLER_PEERS
+    missing = [m for m in peers if importlib.util.find_spec(m) is None]
     if missing and "-h" not in args.rest and "--help" not in args.rest:
         print(f"robustik bench: peers not installed ({', '.join(missing)}), skipped; {_EXTRA}")
     module = _load(folder, BENCHMARKS[args.bench][0])
@@ -83,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub: Any) -> None:
-    """Add ``bench`` (with ``bench ik``) to the subcommands."""
+    """Add ``bench`` (with ``bench ik``, ``bench tracking`` and ``bench step``) to the subcommands."""
     bench = sub.add_parser(
         "bench",
         help="benchmarks against peers (from a source checkout, with the bench extra)",

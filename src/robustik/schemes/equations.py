@@ -244,8 +244,7 @@ def limit_ramps_into(
     parameter (``rise_step``; :class:`~robustik.schemes.Paper`'s ``ramp_rise``), because with equal
     steps a joint next to its limit whose solution points towards it and away from it on alternate
     cycles keeps its ramp, weight and damping alternating too, and the damping's swing rocks the
-    whole arm (measured on the UR5: joint 6 at 5 mrad from its limit during an unreachable command,
-    wrist rates alternating between 0.3 and 2.8 rad/s, 880 rad/s^2). With a slower rise such a ramp
+    whole arm (figures: ``docs/benchmarks/recorded.md``). With a slower rise such a ramp
     drifts down and settles the joint on the damped side. A joint beyond the limit it moves towards
     (``d_l < 0``) counts as at it (``d_l = 0``), so u stays in [0, 1]. An infinite limit gives
     ``d_l = inf``: a continuous joint's ramp stays at 1 (no ramp).

@@ -129,21 +129,20 @@ class Paper(RampedScheme):
             0.02: the damped solution amplifies a weighted task step by at most
             ``1 / (2 sqrt(alpha_0))`` = 3.5 along a lost direction, while ``sqrt(alpha_0)`` = 0.14 is
             below the typical smallest weighted singular value of a 6-axis arm (0.2-0.3), so the
-            damping is felt only near singularities. The paper found "a small value sufficient".
-            (A larger value damps every joint near every singularity: with 0.1 the Puma 560's mean
-            error over eight wander scripts rose from 10.4 to 13.8 mm; the UR5's stayed at 7.8 mm.)
+            damping is felt only near singularities. The paper found "a small value sufficient". A
+            larger value damps every joint near every singularity (figures:
+            ``docs/benchmarks/recorded.md``).
         limit_damping_max: alpha_0 of (27), the damping at a joint limit (keyword only). The paper
             uses alpha_0 for both; here it is a field of its own, because a joint's limit weight
             acts through the penalty ``alpha / w^2`` that (16) puts on the joint, and with 0.02 that
             penalty only exceeds the task's stiffness against holding the joint back in the last
-            degree of the 10-degree region: the joint reached its limit at 0.53 rad/s of the 0.72
-            rad/s commanded (Puma 560; the safety layer then clipped it). Default ``None``:
-            ``max(damping_max, c^2 / 3)`` with ``c^2`` the median squared stiffness
-            (:func:`~robustik.schemes.base.typical_joint_stiffness`; 0.56 for the Puma 560, 0.29
-            for the UR5, so 0.19 and 0.095): halfway into the limit region (u = 1/2, w = 1/2,
-            ``alpha / w^2`` = 3 ``alpha_0``) a typical joint then runs at half its exact rate, so it
-            slows down over the whole region (arrival at 0.09 and 0.18 rad/s). For a redundant
+            degree of the 10-degree region, and a joint reaches its limit nearly at full speed.
+            Default ``None``: ``max(damping_max, c^2 / 3)`` with ``c^2`` the median squared
+            stiffness (:func:`~robustik.schemes.base.typical_joint_stiffness`): halfway into the
+            limit region (u = 1/2, w = 1/2, ``alpha / w^2`` = 3 ``alpha_0``) a typical joint then
+            runs at half its exact rate, so it slows down over the whole region. For a redundant
             arm, whose other joints can take over any joint's motion, it is ``damping_max``.
+            (Figures: ``docs/benchmarks/recorded.md``.)
         directional_weights: Beyond the paper (keyword only; default True): the weights of (23)
             use a direction-aware ramp u_s in place of ``d_s / d_0s``, the analogue of the paper's
             own rule (24)-(25) for the limits: u_s follows ``d_s / d_0s`` down while the distance
@@ -151,8 +150,8 @@ class Paper(RampedScheme):
             recedes or stands still), never below ``d_s / d_0s``; the damping (22) is unchanged.
             With the weights of (23) set from the distance alone, an arm that has converged onto a
             singularity (an unreachable command held at the workspace boundary) keeps its joint
-            set held back when the command comes back within reach, and stays there (86 mm left on
-            the Puma 560). False: (23) as printed.
+            set held back when the command comes back within reach, and stays there (figures:
+            ``docs/benchmarks/recorded.md``). False: (23) as printed.
         weight_min_singular: w_q0s in (0, 1], the weight of a joint of a singularity's set at the
             singularity. Default 0.1: its rate is held back tenfold but the joint stays usable (the
             paper only wants to "control the rate" there).
@@ -172,12 +171,9 @@ class Paper(RampedScheme):
             for both (``ramp_rise=1``). With equal steps a joint next to its limit whose solution
             points towards and away from it on alternate cycles keeps its ramp, weight and the
             limit damping (27) swinging every cycle, and the swing of the damping, which acts on
-            the whole arm, rocks it: the UR5's wander script, joint 6 at 5 mrad from its limit while
-            the command is out of reach, had its wrist rates alternating between 0.3 and 2.8 rad/s
-            (880 rad/s^2; 146 with 0.5, and the largest orientation error of the unreachable phase
-            went from 28 to 15 degrees). With a slower rise such a ramp drifts down and settles the
-            joint on the damped side; a joint that really turns back is free after 40 updates
-            instead of 20 (0.13 s at 300 Hz).
+            the whole arm, rocks it (figures: ``docs/benchmarks/recorded.md``). With a slower rise
+            such a ramp drifts down and settles the joint on the damped side; a joint that really
+            turns back is free after 40 updates instead of 20 (0.13 s at 300 Hz).
         task_weights: (k,) task weights (keyword only); ``None`` for equation (30).
 
     Raises:
