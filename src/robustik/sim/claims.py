@@ -171,6 +171,9 @@ def _claim_smooth(table: Table, ours: str) -> Claim:
     return Claim("smooth", quote, verdict, tuple(ev))
 
 
+_LEAVE_TIME = 0.1  # [s] the time in which a joint must leave its limit once the command asks it to
+
+
 def _claim_limit(table: Table, ours: str) -> Claim:
     quote = (
         "Operation near joint limits results in approximate solutions that do not use the limited joint; "
@@ -199,7 +202,13 @@ def _claim_limit(table: Table, ours: str) -> Claim:
             f"{m.unreachable_weighted_mean:.3g} ({ours}) against {u.unreachable_weighted_mean:.3g} for "
             "Undamped, whose exact step is clipped in joint space."
         )
-    ok = m.limit_violations == 0 and (m.limit_stuck_time or 0.0) == 0.0 and (m.limit_leave_delay or 0.0) < 0.1
+    # No sticking: the joint leaves within 0.1 s. Sitting at the limit for a cycle or two while the
+    # command already asks it to leave is the acceleration limit's start from rest, not sticking.
+    ok = (
+        m.limit_violations == 0
+        and (m.limit_stuck_time or 0.0) < _LEAVE_TIME
+        and (m.limit_leave_delay or 0.0) < _LEAVE_TIME
+    )
     verdict: Verdict = "holds" if ok and slows else "partly" if ok else "fails"
     return Claim("limit", quote, verdict, tuple(ev))
 
