@@ -31,8 +31,23 @@ def add_parser(sub: Any) -> None:
     add_robot_arguments(p, positional=True)
     p.add_argument("--host", default="127.0.0.1", help="address to serve the page on (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8080, help="port of the page (default 8080; 0: any free one)")
-    p.add_argument("--scheme", help="the scheme (default: Paper where the robot has built-in regions)")
+    p.add_argument(
+        "--scheme",
+        help="the scheme (default: the controller's, damping for conditioning, built for the task)",
+    )
     p.add_argument("--rate", type=float, default=300.0, help="control rate [Hz] (default 300)")
+    p.add_argument(
+        "--task",
+        choices=("pose", "position", "axis"),
+        help="the task at start-up: the full pose (default), the position only, or the position and the "
+        "tool's z axis (roll free)",
+    )
+    p.add_argument(
+        "--redundancy",
+        metavar="NAME",
+        help="the objective of the arm's spare motion at start-up, where it has more joints than the task "
+        "has rows: foresight (default), posture, mid-range, limit-barrier or none",
+    )
     p.add_argument("--connect", metavar="HOST:PORT", help="drive a running `robustik serve` instead")
     p.add_argument("--no-meshes", action="store_true", help="draw simple shapes even where meshes exist")
     p.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
@@ -53,9 +68,18 @@ def build_console(args: argparse.Namespace) -> Any:
         host, _, port = args.connect.rpartition(":")
         if not host or not port.isdigit():
             raise RobustikError(f"--connect takes HOST:PORT, got {args.connect!r}")
+        given = [f"--{name}" for name in ("scheme", "task", "redundancy") if getattr(args, name) is not None]
+        if given:
+            raise RobustikError(f"{', '.join(given)}: with --connect the server's settings are its own")
         backend: Any = ServerBackend(robot, host, int(port))
     else:
-        backend = LocalBackend(robot, args.scheme, rate_hz=args.rate)
+        backend = LocalBackend(
+            robot,
+            args.scheme,
+            rate_hz=args.rate,
+            task=args.task or "pose",
+            redundancy=args.redundancy or "Foresight",
+        )
     q0 = None if args.connect else Workspace(robot).nominal_q  # far from singularities and limits
     return Console(TeleopLoop(backend, q0), visual, host=args.host, port=args.port)
 

@@ -7,10 +7,13 @@ What a browser shows (every tab sees the same arm, plots and figures):
 - for the tab that has control, a transform gizmo at the tool: the master device. The arm follows
   it while it is held, or while the deadman toggle is on; released, the arm holds;
 - live plots (uPlot) of the damping, the joint weights, the singularity distances, the position and
-  rotation error and the speed use, and each joint's position against its limits;
+  rotation error of the task's rows (a rotation the task leaves free is marked so, not plotted as
+  an error) and the speed use, and each joint's position against its limits;
 - the control thread's period (p50, p99 against the nominal period), measured as it runs;
 - controls: e-stop (any tab) and its release, hold, deadman, take or hand over control, scheme,
-  rate, speed limits, refine, reset to a posture, and the demo's scenarios to play.
+  rate, speed limits, refine, the task (full pose, position only, position and the tool's z axis)
+  and the redundancy objective (where the arm has joints to spare for the task), reset to a
+  posture, and the demo's scenarios to play.
 
 Needs the ``view`` extra (viser); see ``robustik view --help``.
 """
@@ -30,7 +33,9 @@ from robustik.spatial import FloatArray
 from robustik.viz import require
 from robustik.viz.arm import ArmVisual, pose_from_wxyz, wxyz_from_matrix
 from robustik.viz.teleop import (
+    REDUNDANCY,
     SCHEMES,
+    TASKS,
     ControlRefused,
     LocalBackend,
     TeleopLoop,
@@ -48,6 +53,7 @@ _PLOT_POINTS = 200  # points per series sent to the browser
 _UPDATE_HZ = 20.0  # the scene and the figures [Hz]
 _PLOT_EVERY = 5  # plots every 5th update (4 Hz): each data update redraws a uPlot chart, and at 20 Hz
 # the redraws stall a software-rendering browser (docs/benchmarks/recorded.md)
+_TASK_BY_LABEL = {preset.label: name for name, preset in TASKS.items()}
 _PALETTE = (
     (31, 119, 180),
     (255, 127, 14),
@@ -116,6 +122,7 @@ class Console:
         self._colours: list[tuple[int, int, int] | None] = [None] * self.robot.n
         self._frame_cache: FloatArray | None = None
         self._command_cache: FloatArray | None = None
+        self._errors_task: str | None = None  # the task the error plot's labels were made for
         self.updates = 0  # scene updates sent (the page's figures read it)
         self._build_scene()
         self._build_gui()
@@ -262,13 +269,23 @@ class Console:
                     "Speed limits (x the robot's)", 0.05, 1.0, 0.05, backend.speed_scale
                 )
                 self._refine = gui.add_slider("Refine (Newton steps)", 0, 5, 1, backend.refine)
+                self._task = gui.add_dropdown(
+                    "Task", tuple(p.label for p in TASKS.values()), initial_value=backend.task_preset.label
+                )
+                self._redundancy = gui.add_dropdown(
+                    "Redundancy", REDUNDANCY, initial_value=backend.redundancy, disabled=not backend.redundant
+                )
+                # An arm with no more joints than any task's rows has no spare motion: no objective.
+                self._redundancy.visible = self.robot.n > min(p.rows for p in TASKS.values())
+                self._redundancy_note = gui.add_markdown(self._redundancy_text(backend.task))
+                self._task.on_update(self._task_selected)
                 apply = gui.add_button("Apply settings")
                 apply.on_click(self._apply)
             else:
-                gui.add_markdown("The server's scheme, rate and limits are its own.")
-            gui.add_markdown(
-                "Task mask and redundancy objective: not offered by this controller (a full 6-D pose task)."
-            )
+                gui.add_markdown(
+                    "The server's scheme, rate, limits, task and redundancy objective are its own."
+                )
+            self._running = gui.add_markdown(self._running_text())
         with gui.add_folder("Posture and scenarios"):
             self._posture = gui.add_dropdown("Posture", tuple(self._postures), initial_value="nominal")
             reset = gui.add_button("Reset to posture")
@@ -308,9 +325,42 @@ class Console:
             "damping": plot("damping alpha", ["alpha"]),
             "weights": plot("joint weights", [f"w{i + 1}" for i in range(n)]),
             "distances": plot("singularity distances", list(regions) or ["none"]),
-            "errors": plot("tracking error", ["position [mm]", "rotation [deg]"]),
+            "errors": plot("tracking error (the task's rows)", list(self._error_labels())),
             "speed": plot("speed use (of each limit)", [f"q{i + 1}" for i in range(n)]),
         }
+
+    def _task_name(self) -> str:
+        """The task being run (a server's: the full pose, as far as the console knows)."""
+        return str(getattr(self.loop.backend, "task", "pose"))
+
+    def _error_labels(self) -> tuple[str, str]:
+        """The error plot's series: a rotation the task leaves free is marked, not plotted."""
+        preset = TASKS[self._task_name()]
+        rotation = "rotation [deg]" if preset.rotation else "rotation: free (not in the task)"
+        if preset.rotation and preset.rows < 6:
+            rotation = "tool axis [deg] (roll free)"
+        return ("position [mm]", rotation)
+
+    def _redundancy_text(self, task: str) -> str:
+        """Whether the redundancy objective acts with ``task`` on this arm, in words."""
+        n, rows = self.robot.n, TASKS[task].rows
+        if n > rows:
+            return f"Redundancy: {n} joints, {rows} task rows: {n - rows} to spare for the objective."
+        return (
+            f"Redundancy: no effect: {n} joints, {rows} task rows, no joint to spare (choose a smaller task)."
+        )
+
+    def _running_text(self) -> str:
+        """The controller being run, in one line."""
+        b = self.loop.backend
+        if not isinstance(b, LocalBackend):
+            return f"**running**: the server's controller at {b.rate_hz:g} Hz"
+        preset = b.task_preset
+        objective = b.redundancy if b.redundant else f"{b.redundancy} (no effect)"
+        return (
+            f"**running**: scheme {b.scheme_name} · {b.rate_hz:g} Hz · task: {preset.label} "
+            f"({preset.rows} rows, {preset.frame} frame) · redundancy: {objective}"
+        )
 
     def _limits_html(self, q: FloatArray, speed_use: FloatArray) -> str:
         robot = self.robot
@@ -430,12 +480,20 @@ class Console:
             if event.client is not None:
                 event.client.add_notification("Refused", str(exc), color="red", auto_close_seconds=5.0)
 
+    def _task_selected(self, event: Any) -> None:
+        """The task chosen (not yet applied): whether the redundancy objective would act."""
+        task = _TASK_BY_LABEL[str(self._task.value)]
+        self._redundancy.disabled = self.robot.n <= TASKS[task].rows
+        self._redundancy_note.content = self._redundancy_text(task)
+
     def _apply(self, event: Any) -> None:
         settings = {
             "scheme": str(self._scheme.value),
             "rate_hz": float(self._rate.value),
             "speed_scale": float(self._speed.value),
             "refine": int(self._refine.value),
+            "task": _TASK_BY_LABEL[str(self._task.value)],
+            "redundancy": str(self._redundancy.value),
         }
         self._do(event, lambda c: self.loop.configure(c, **settings))
 
@@ -531,6 +589,9 @@ class Console:
         progress = f"playing **{name}**: step {k} of {total}" if total else "no scenario playing"
         if progress != self._progress.content:
             self._progress.content = progress
+        running = self._running_text()
+        if running != self._running.content:  # a new controller is in place
+            self._running.content = running
         self.updates += 1
         if plots:
             self._update_plots(q, speed)
@@ -552,6 +613,14 @@ class Console:
             "errors": [1e3 * h["pos_error"][idx], np.degrees(h["rot_error"][idx])],
             "speed": list(h["speed_use"][idx].T),
         }
+        task = self._task_name()
+        if task != self._errors_task:  # the task changed: so do the error plot's labels
+            series = [dict(one) for one in self._plots["errors"].series]
+            for k, label in enumerate(self._error_labels()):
+                series[k + 1]["label"] = label
+            series[2]["show"] = TASKS[task].rotation  # a free rotation: struck out in the legend
+            self._plots["errors"].series = tuple(series)
+            self._errors_task = task
         for key, ys in columns.items():
             self._plots[key].data = (t, *[np.nan_to_num(y, nan=0.0) for y in ys])
         self._limits.content = self._limits_html(q, speed)

@@ -36,19 +36,75 @@ from robustik.model import Robot
 from robustik.spatial import FloatArray, pose_error, validate_pose
 
 __all__ = [
+    "DEFAULT_SCHEME",
+    "REDUNDANCY",
     "SCHEMES",
+    "TASKS",
     "Backend",
     "ControlRefused",
     "Cycle",
     "History",
     "LocalBackend",
     "ServerBackend",
+    "TaskPreset",
     "TeleopLoop",
     "Timing",
+    "redundancy_name",
 ]
 
-SCHEMES = ("Paper", "SingularValues", "Undamped", "Constant", "NakamuraHanafusa", "Mayorga", "ChanLawrence")
+DEFAULT_SCHEME = "Default"
+"""The controller's default scheme: damping for conditioning only, built for the task's rows
+(:func:`~robustik.controller.default_scheme`)."""
+
+SCHEMES = (
+    DEFAULT_SCHEME,
+    "Paper",
+    "SingularValues",
+    "Undamped",
+    "Constant",
+    "NakamuraHanafusa",
+    "Mayorga",
+    "ChanLawrence",
+)
 """Schemes the console offers (``Paper`` only for robots with built-in singularity regions)."""
+
+REDUNDANCY = ("Foresight", "Posture", "Mid-range", "Limit barrier", "None")
+"""The redundancy objectives the console offers (:mod:`robustik.controller.redundancy`, at their
+default gains; Foresight is the controller's default). They act only where the arm has more joints
+than the task has rows."""
+
+
+@dataclass(frozen=True)
+class TaskPreset:
+    """A task the console offers: the controller's ``task_mask`` and ``task_frame``.
+
+    Attributes:
+        label: What the console shows.
+        mask: (6,) the row weights, position rows first (0: a row left free).
+        frame: The frame of the rows: ``"base"`` or ``"tool"``.
+    """
+
+    label: str
+    mask: tuple[float, float, float, float, float, float]
+    frame: Literal["base", "tool"]
+
+    @property
+    def rows(self) -> int:
+        """How many rows the task keeps."""
+        return sum(1 for w in self.mask if w > 0.0)
+
+    @property
+    def rotation(self) -> bool:
+        """Whether any rotation row is in the task."""
+        return any(w > 0.0 for w in self.mask[3:])
+
+
+TASKS: dict[str, TaskPreset] = {
+    "pose": TaskPreset("Full pose", (1.0, 1.0, 1.0, 1.0, 1.0, 1.0), "base"),
+    "position": TaskPreset("Position only", (1.0, 1.0, 1.0, 0.0, 0.0, 0.0), "base"),
+    "axis": TaskPreset("Position + tool z axis (roll free)", (1.0, 1.0, 1.0, 1.0, 1.0, 0.0), "tool"),
+}
+"""The tasks the console offers, by the name ``robustik view --task`` takes."""
 
 Mode = Literal["hold", "follow", "play", "estop"]
 
@@ -77,9 +133,11 @@ class Cycle:
             normalised by its region's edge).
         flags: Bits :data:`SPEED_LIMITED`, :data:`LIMIT_CLAMPED`, :data:`TASK_BOUNDED`,
             :data:`SINGULAR`, :data:`REJECTED`.
-        pos_error: The position error [m]: before the step for a controller (its record's), after
-            the reply for a server.
-        rot_error: The rotation error [rad], likewise.
+        pos_error: The position error of the task's rows [m]: before the step for a controller
+            (its record's ``task_error``), after the reply for a server (the full pose: its task is
+            its own).
+        rot_error: The rotation error of the task's rows [rad], likewise (0 for a task that leaves
+            the rotation free).
     """
 
     q: FloatArray
@@ -121,14 +179,56 @@ class Backend(Protocol):
 
 
 def _scheme(robot: Robot, name: str) -> Any:
+    """The scheme ``name`` of :data:`SCHEMES` for ``robot`` (None: the controller's default)."""
     from robustik import schemes
     from robustik.robots.singularities import has_builtin_regions
 
     if name not in SCHEMES:
         raise InvalidParameter(f"unknown scheme {name!r}; known: {list(SCHEMES)}")
+    if name == DEFAULT_SCHEME:
+        return None
     if name == "Paper" and not has_builtin_regions(robot):
         raise InvalidParameter(f"{robot.name} has no built-in singularity regions: choose SingularValues")
     return getattr(schemes, name)(robot)
+
+
+def redundancy_name(name: str) -> str:
+    """The name of :data:`REDUNDANCY` that ``name`` spells (any case; ``-`` or ``_`` for a space).
+
+    Raises:
+        InvalidParameter: no such objective.
+    """
+    key = str(name).lower().replace("-", " ").replace("_", " ")
+    for known in REDUNDANCY:
+        if known.lower() == key:
+            return known
+    raise InvalidParameter(f"unknown redundancy objective {name!r}; known: {list(REDUNDANCY)}")
+
+
+def _objective(name: str) -> Any:
+    """The controller's objective of this name of :data:`REDUNDANCY`, at its default gain."""
+    from robustik.controller import Foresight, LimitBarrier, MidRange, Posture
+
+    made = {"Foresight": Foresight, "Posture": Posture, "Mid-range": MidRange, "Limit barrier": LimitBarrier}
+    return None if name == "None" else made[name]()
+
+
+def _task(name: str) -> TaskPreset:
+    if name not in TASKS:
+        raise InvalidParameter(f"unknown task {name!r}; known: {list(TASKS)}")
+    return TASKS[name]
+
+
+@dataclass(frozen=True)
+class _Settings:
+    """A controller the backend built, and the settings it was built with."""
+
+    controller: Any
+    scheme: str
+    speed_scale: float
+    refine: int
+    task: str
+    redundancy: str
 
 
 class LocalBackend:
@@ -136,14 +236,17 @@ class LocalBackend:
 
     Args:
         robot: The arm.
-        scheme: A name of :data:`SCHEMES`; default the controller's (Paper where the robot has
-            built-in regions, SingularValues otherwise).
+        scheme: A name of :data:`SCHEMES`; default :data:`DEFAULT_SCHEME`, the controller's
+            default (damping for conditioning only, built for the task).
         rate_hz: Control rate [Hz].
         speed_scale: The joint speed limits as a fraction of the robot's, in (0, 1].
         refine: Newton refinements per cycle (see :class:`~robustik.Controller`).
+        task: A name of :data:`TASKS`: the task's rows and their frame.
+        redundancy: A name of :data:`REDUNDANCY` (see :func:`redundancy_name`): the objective of
+            the arm's spare motion, where it has more joints than the task has rows.
 
     Raises:
-        InvalidParameter: an unknown scheme, a rate or speed scale out of range.
+        InvalidParameter: an unknown scheme, task or objective, a rate or speed scale out of range.
     """
 
     configurable = True
@@ -155,24 +258,60 @@ class LocalBackend:
         rate_hz: float = 300.0,
         speed_scale: float = 1.0,
         refine: int = 2,
+        task: str = "pose",
+        redundancy: str = "Foresight",
     ) -> None:
         self.robot = robot
-        self._pending: tuple[Any, str, float, int] | None = None
-        self._ctrl, self.scheme_name, self.speed_scale, self.refine = self._make(
-            scheme, rate_hz, speed_scale, refine
+        self._pending: _Settings | None = None
+        self._use(
+            self._make(
+                DEFAULT_SCHEME if scheme is None else scheme, rate_hz, speed_scale, refine, task, redundancy
+            )
         )
 
+    def _use(self, made: _Settings) -> None:
+        self._ctrl = made.controller
+        self.scheme_name = made.scheme
+        self.speed_scale = made.speed_scale
+        self.refine = made.refine
+        self.task = made.task
+        self.redundancy = made.redundancy
+
     def _make(
-        self, scheme: str | None, rate_hz: float, scale: float, refine: int
-    ) -> tuple[Any, str, float, int]:
-        """A controller with these settings; the scheme's name."""
+        self, scheme: str, rate_hz: float, scale: float, refine: int, task: str, redundancy: str
+    ) -> _Settings:
+        """A controller with these settings."""
         from robustik.controller import Controller
 
         if not (isinstance(scale, (int, float)) and 0.0 < scale <= 1.0):
             raise InvalidParameter(f"speed_scale must be in (0, 1], got {scale!r}")
-        base = Controller(self.robot, None if scheme is None else _scheme(self.robot, scheme), rate_hz)
-        ctrl = Controller(self.robot, base.scheme, rate_hz, base.max_speed * scale, refine=refine)
-        return ctrl, type(ctrl.scheme).__name__, float(scale), int(refine)
+        preset = _task(task)
+        name = redundancy_name(redundancy)
+        objective = _objective(name)
+        mask, frame = np.array(preset.mask), preset.frame
+        # The default scheme is built for the task's rows; the robot's speed limits from it.
+        base = Controller(self.robot, _scheme(self.robot, scheme), rate_hz, task_mask=mask, task_frame=frame)
+        ctrl = Controller(
+            self.robot,
+            base.scheme,
+            rate_hz,
+            base.max_speed * scale,
+            refine=refine,
+            redundancy=objective,
+            task_mask=mask,
+            task_frame=frame,
+        )
+        return _Settings(ctrl, scheme, float(scale), int(refine), task, name)
+
+    @property
+    def task_preset(self) -> TaskPreset:
+        """The task being run."""
+        return TASKS[self.task]
+
+    @property
+    def redundant(self) -> bool:
+        """Whether the arm has more joints than the task has rows (the objective acts)."""
+        return self.robot.n > self.task_preset.rows
 
     @property
     def rate_hz(self) -> float:
@@ -200,6 +339,8 @@ class LocalBackend:
         rate_hz: float | None = None,
         speed_scale: float | None = None,
         refine: int | None = None,
+        task: str | None = None,
+        redundancy: str | None = None,
     ) -> Any:
         """A new controller with these settings (the others kept), compiled and warmed up.
 
@@ -211,8 +352,10 @@ class LocalBackend:
             self.rate_hz if rate_hz is None else rate_hz,
             self.speed_scale if speed_scale is None else speed_scale,
             self.refine if refine is None else refine,
+            self.task if task is None else task,
+            self.redundancy if redundancy is None else redundancy,
         )
-        ctrl = made[0]
+        ctrl = made.controller
         q = self._ctrl.q
         ctrl.reset(q)
         ctrl.step(self.robot.fk(q))  # compiled code loaded now, not in a cycle
@@ -224,10 +367,9 @@ class LocalBackend:
         pending = self._pending
         if pending is None:
             return False
-        ctrl, self.scheme_name, self.speed_scale, self.refine = pending
         self._pending = None
-        ctrl.reset(self._ctrl.q)
-        self._ctrl = ctrl
+        pending.controller.reset(self._ctrl.q)
+        self._use(pending)
         return True
 
     def start(self, q0: FloatArray | None) -> FloatArray:
@@ -250,8 +392,9 @@ class LocalBackend:
         out.joint_weights[:] = rec.joint_weights
         if out.distances.shape == rec.distances.shape:
             out.distances[:] = rec.distances
-        out.pos_error = rec.pos_error
-        out.rot_error = rec.rot_error
+        e = rec.task_error  # zeros in the rows the task leaves free
+        out.pos_error = math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
+        out.rot_error = math.sqrt(e[3] ** 2 + e[4] ** 2 + e[5] ** 2)
         out.flags = (
             (SPEED_LIMITED if rec.speed_limited else 0)
             | (LIMIT_CLAMPED if rec.limit_clamped else 0)
@@ -820,10 +963,11 @@ class TeleopLoop:
             self._mode = "play"
 
     def configure(self, client: int | None, **settings: Any) -> None:
-        """The owner changes the controller's settings (scheme, rate_hz, speed_scale, refine).
+        """The owner changes the controller's settings (see :meth:`LocalBackend.prepare`).
 
-        The new controller is built and warmed up here, outside the control thread, and put in
-        place between two cycles.
+        ``scheme``, ``rate_hz``, ``speed_scale``, ``refine``, ``task`` (a name of :data:`TASKS`)
+        and ``redundancy`` (of :data:`REDUNDANCY`); the others are kept. The new controller is
+        built and warmed up here, outside the control thread, and put in place between two cycles.
 
         Raises:
             ControlRefused: not the owner, or the backend is a server (its settings are its own).
