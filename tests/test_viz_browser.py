@@ -195,6 +195,49 @@ def test_a_second_tab_cannot_command_until_control_is_handed_over(browser, conso
     second.close()
 
 
+def choose(page, label: str, option: str) -> None:
+    """Pick ``option`` of the dropdown labelled ``label``, with the mouse."""
+    page.get_by_label(label, exact=True).click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def test_the_position_task_chosen_in_the_page_runs_and_the_console_reports_it(browser, console):
+    page, cid = open_tab(browser, console)
+    make_owner(console, cid)
+    loop = console.loop
+    redundancy = page.get_by_label("Redundancy", exact=True)
+    assert redundancy.is_disabled()  # a 6-joint arm on the full pose has no joint to spare
+    assert "Redundancy: no effect" in page.locator("body").inner_text()
+    choose(page, "Task", "Position only")
+    assert vb.wait_until(redundancy.is_enabled)  # with 3 rows it has 3 to spare
+    page.get_by_text("3 to spare for the objective").wait_for(timeout=10_000)
+    choose(page, "Redundancy", "Posture")
+    page.get_by_role("button", name="Apply settings", exact=True).click()
+    b = loop.backend
+    assert vb.wait_until(lambda: (b.task, b.redundancy) == ("position", "Posture"))
+    np.testing.assert_array_equal(b.controller.task_mask, [1, 1, 1, 0, 0, 0])
+    page.get_by_text("task: Position only (3 rows, base frame) · redundancy: Posture").wait_for(
+        timeout=10_000
+    )
+    # The error plot marks the rotation as no part of the task (its legend), not as an error.
+    page.locator(".uplot", has_text="rotation: free (not in the task)").wait_for(timeout=10_000)
+    # With the deadman on, the arm reaches the gizmo's position after the drag (its orientation free).
+    page.get_by_role("checkbox").first.click()
+    assert vb.wait_until(lambda: loop.deadman)
+    q0, T0 = loop.q, loop.command_pose
+    gizmo_drag(console, cid, page, metres=0.1)
+    assert np.linalg.norm(loop.device_pose[:3, 3] - T0[:3, 3]) > 0.03, "the drag did not move the gizmo"
+    assert vb.wait_until(
+        lambda: np.linalg.norm(console.robot.fk(loop.q)[:3, 3] - loop.device_pose[:3, 3]) < 1e-6
+    )
+    assert np.max(np.abs(loop.q - q0)) > 0.02
+    page.get_by_role("checkbox").first.click()
+    assert vb.wait_until(lambda: not loop.deadman and loop.mode == "hold")
+    vb.save("console_position_task.png", page.screenshot())
+    loop.configure(cid, task="pose", redundancy="Foresight")  # as the other tests expect
+    page.close()
+
+
 def test_the_report_replay_plays_offline_and_shows_the_arm(browser, tmp_path):
     from robustik.sim.report import ScenarioFigures, write_html
     from robustik.sim.runner import run_scenario

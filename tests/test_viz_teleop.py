@@ -119,6 +119,92 @@ def test_settings_rebuild_the_controller_between_cycles(loop):
         loop.configure(2, rate_hz=100.0)
 
 
+def turned(T, axis, angle):
+    """``T`` turned by ``angle`` [rad] about its own ``axis`` (0, 1, 2: x, y, z)."""
+    from robustik.spatial import so3_exp
+
+    w = np.zeros(3)
+    w[axis] = angle
+    T = T.copy()
+    T[:3, :3] = T[:3, :3] @ so3_exp(w)
+    return T
+
+
+def angle_between(a, b):
+    """The angle [rad] between two unit vectors."""
+    return float(np.arccos(np.clip(a @ b, -1.0, 1.0)))
+
+
+def rotation_between(A, B):
+    """The angle [rad] of the rotation from pose ``A``'s orientation to ``B``'s."""
+    c = 0.5 * (np.trace(A[:3, :3].T @ B[:3, :3]) - 1.0)
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def test_the_task_and_redundancy_rebuild_the_controller_and_a_position_task_leaves_the_tool_free(loop):
+    from robustik.controller import Posture
+
+    loop.take_control(1)
+    loop.configure(1, task="position", redundancy="Posture")
+    b = loop.backend
+    ctrl = b.controller
+    np.testing.assert_array_equal(ctrl.task_mask, [1, 1, 1, 0, 0, 0])
+    assert ctrl.task_frame == "base" and isinstance(ctrl.redundancy, Posture)
+    assert (b.task, b.redundancy, b.scheme_name) == ("position", "Posture", "Default")
+    assert b.redundant  # 6 joints, 3 rows
+    T0 = loop.command_pose
+    target = turned(shifted(T0, 0.04), 2, 0.5)  # a turn the task leaves free
+    loop.set_device(1, target)
+    loop.grab(1, True)
+    assert wait_until(lambda: np.linalg.norm(loop.robot.fk(loop.q)[:3, 3] - target[:3, 3]) < 1e-9)
+    time.sleep(0.1)
+    T = loop.robot.fk(loop.q)
+    np.testing.assert_allclose(T[:3, 3], target[:3, 3], atol=1e-9)  # the position exactly
+    assert rotation_between(T, target) > 0.3  # the orientation free: not turned to the target's
+    rec = ctrl.last
+    np.testing.assert_array_equal(rec.task_error[3:], 0.0)
+    assert rec.rot_error > 0.1  # the full pose's error, which is not the task's
+    h = loop.history.last(10)
+    np.testing.assert_array_equal(h["rot_error"], 0.0)  # the plots show the task's rows
+    assert np.all(h["pos_error"] < 1e-9)
+    loop.grab(1, False)
+
+
+def test_the_axis_task_follows_the_tool_axis_and_leaves_the_roll_free(loop):
+    loop.take_control(1)
+    loop.configure(1, task="axis", redundancy="None")
+    b = loop.backend
+    ctrl = b.controller
+    np.testing.assert_array_equal(ctrl.task_mask, [1, 1, 1, 1, 1, 0])
+    assert ctrl.task_frame == "tool" and ctrl.redundancy is None and b.redundant
+    T0 = loop.command_pose
+    target = turned(turned(shifted(T0, 0.03), 0, 0.1), 2, 0.5)  # tilted, and rolled about the tool's z
+    loop.set_device(1, target)
+    loop.grab(1, True)
+    assert wait_until(lambda: np.linalg.norm(loop.robot.fk(loop.q)[:3, 3] - target[:3, 3]) < 1e-9)
+    time.sleep(0.1)
+    T = loop.robot.fk(loop.q)
+    assert angle_between(T[:3, 2], target[:3, 2]) < 1e-8  # the tool's z axis is the target's
+    assert angle_between(T[:3, 0], target[:3, 0]) > 0.2  # its roll is free
+    loop.grab(1, False)
+    loop.configure(1, task="pose")  # the objective is kept; with six rows it has nothing to act on
+    assert (b.task, b.redundancy, b.redundant) == ("pose", "None", False)
+    np.testing.assert_array_equal(b.controller.task_mask, np.ones(6))
+    with pytest.raises(InvalidParameter, match="unknown task"):
+        loop.configure(1, task="orientation")
+    with pytest.raises(InvalidParameter, match="unknown redundancy"):
+        loop.configure(1, redundancy="Nullspace")
+    assert b.task == "pose"  # a refused setting changes nothing
+
+
+def test_redundancy_names_are_read_in_any_case_and_with_hyphens():
+    from robustik.viz.teleop import REDUNDANCY, redundancy_name
+
+    assert redundancy_name("limit-barrier") == "Limit barrier"
+    assert redundancy_name("MID_RANGE") == "Mid-range"
+    assert [redundancy_name(name) for name in REDUNDANCY] == list(REDUNDANCY)
+
+
 def test_reset_puts_the_arm_at_a_posture(loop):
     loop.take_control(1)
     q0 = loop.robot.mid_q()
@@ -172,6 +258,9 @@ def test_the_console_drives_a_running_server_and_shows_its_replies():
         assert np.all(np.isfinite(h["distances"])) and np.all(np.isnan(h["joint_weights"]))
         with pytest.raises(ControlRefused):
             lp.configure(1, rate_hz=100.0)
+        for setting in ({"task": "position"}, {"redundancy": "Posture"}):
+            with pytest.raises(ControlRefused, match="its own"):
+                lp.configure(1, **setting)
         lp.estop()
         time.sleep(0.1)
         q = lp.q
@@ -201,6 +290,28 @@ def test_robustik_view_refuses_bad_arguments(capsys):
     assert "--connect takes HOST:PORT" in capsys.readouterr().err
     assert cli.main(["view", "puma560", "--duration", "-1"]) == 2
     assert cli.main(["view", "puma560", "--scheme", "Nonsense", "--port", "0"]) == 2
+    assert cli.main(["view", "puma560", "--redundancy", "Nonsense", "--port", "0"]) == 2
+    assert "unknown redundancy objective" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(["view", "puma560", "--task", "orientation"])
+    capsys.readouterr()
+    assert cli.main(["view", "puma560", "--connect", "127.0.0.1:9870", "--task", "position"]) == 2
+    assert "--task: with --connect the server's settings are its own" in capsys.readouterr().err
+
+
+def test_robustik_view_starts_with_the_task_and_redundancy_given():
+    from robustik import cli
+    from robustik.commands.view import build_console
+
+    argv = ["view", "puma560", "--port", "0", "--task", "position", "--redundancy", "mid-range"]
+    console = build_console(cli.build_parser().parse_args(argv))
+    try:
+        b = console.loop.backend
+        assert (b.task, b.redundancy) == ("position", "Mid-range")
+        np.testing.assert_array_equal(b.controller.task_mask, [1, 1, 1, 0, 0, 0])
+        assert "task: Position only (3 rows, base frame)" in console._running.content
+    finally:
+        console.close()
 
 
 def test_the_library_and_the_command_line_import_neither_viser_nor_playwright():

@@ -198,9 +198,11 @@ def redundancy_name(name: str) -> str:
     Raises:
         InvalidParameter: no such objective.
     """
-    key = str(name).lower().replace("-", " ").replace("_", " ")
+    def spelled(text: str) -> str:
+        return text.lower().replace("-", " ").replace("_", " ")
+
     for known in REDUNDANCY:
-        if known.lower() == key:
+        if spelled(known) == spelled(str(name)):
             return known
     raise InvalidParameter(f"unknown redundancy objective {name!r}; known: {list(REDUNDANCY)}")
 
