@@ -20,7 +20,8 @@ for _ in range(300):  # one second
 expected = T0 @ robustik.spatial.se3_exp(twist * 1.0)
 T = robot.fk(q)
 axis = np.degrees(np.arccos(min(1.0, T[:3, 2] @ expected[:3, 2])))
-print(f"after 1 s of twist: {np.linalg.norm(T[:3, 3] - expected[:3, 3]) * 1e3:.4f} mm, {axis:.4f} deg from T0 exp(xi)")
+miss = np.linalg.norm(T[:3, 3] - expected[:3, 3]) * 1e3  # [mm]
+print(f"after 1 s of twist: {miss:.4f} mm, {axis:.4f} deg from T0 exp(xi)")
 
 ctrl.clutch(False)  # the operator lets go and re-anchors: the arm holds the commanded pose
 for _ in range(30):
