@@ -198,6 +198,7 @@ def redundancy_name(name: str) -> str:
     Raises:
         InvalidParameter: no such objective.
     """
+
     def spelled(text: str) -> str:
         return text.lower().replace("-", " ").replace("_", " ")
 
