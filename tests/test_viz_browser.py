@@ -235,6 +235,10 @@ def test_the_position_task_chosen_in_the_page_runs_and_the_console_reports_it(br
     assert vb.wait_until(lambda: not loop.deadman and loop.mode == "hold")
     vb.save("console_position_task.png", page.screenshot())
     loop.configure(cid, task="pose", redundancy="Foresight")  # as the other tests expect
+    # The panel shows the settings of the controller that runs, however it was configured.
+    assert vb.wait_until(lambda: page.get_by_label("Task", exact=True).input_value() == "Full pose")
+    assert vb.wait_until(redundancy.is_disabled)
+    page.get_by_text("task: Full pose (6 rows, base frame)").wait_for(timeout=10_000)
     page.close()
 
 

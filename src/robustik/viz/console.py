@@ -480,6 +480,25 @@ class Console:
             if event.client is not None:
                 event.client.add_notification("Refused", str(exc), color="red", auto_close_seconds=5.0)
 
+    def _show_settings(self) -> None:
+        """The panel's settings as those of the controller being run (after a swap)."""
+        b = self.loop.backend
+        if not isinstance(b, LocalBackend):
+            return
+        shown = (
+            (self._scheme, b.scheme_name),
+            (self._rate, b.rate_hz),
+            (self._speed, b.speed_scale),
+            (self._refine, b.refine),
+            (self._task, b.task_preset.label),
+            (self._redundancy, b.redundancy),
+        )
+        for handle, value in shown:
+            if handle.value != value:
+                handle.value = value
+        self._redundancy.disabled = not b.redundant
+        self._redundancy_note.content = self._redundancy_text(b.task)
+
     def _task_selected(self, event: Any) -> None:
         """The task chosen (not yet applied): whether the redundancy objective would act."""
         task = _TASK_BY_LABEL[str(self._task.value)]
@@ -592,6 +611,7 @@ class Console:
         running = self._running_text()
         if running != self._running.content:  # a new controller is in place
             self._running.content = running
+            self._show_settings()
         self.updates += 1
         if plots:
             self._update_plots(q, speed)
