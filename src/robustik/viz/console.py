@@ -336,10 +336,11 @@ class Console:
     def _error_labels(self) -> tuple[str, str]:
         """The error plot's series: a rotation the task leaves free is marked, not plotted."""
         preset = TASKS[self._task_name()]
-        rotation = "rotation [deg]" if preset.rotation else "rotation: free (not in the task)"
-        if preset.rotation and preset.rows < 6:
-            rotation = "tool axis [deg] (roll free)"
-        return ("position [mm]", rotation)
+        if not preset.rotation:
+            return ("position [mm]", "rotation: free (not in the task)")
+        if preset.rows < 6:  # the tool's z axis: its direction's error, the roll about it free
+            return ("position [mm]", "tool axis [deg] (roll free)")
+        return ("position [mm]", "rotation [deg]")
 
     def _redundancy_text(self, task: str) -> str:
         """Whether the redundancy objective acts with ``task`` on this arm, in words."""
