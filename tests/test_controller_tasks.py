@@ -421,7 +421,7 @@ def test_a_structural_zero_of_the_task_is_not_watched(rng):
     assert len(Controller(arm).scheme.region_names) == 5  # the full pose has no structural zero
     from robustik.schemes import SingularValues
 
-    for bad in (0, 6, 2.5, "4"):
+    for bad in (0, 6, 2.5, "4", True):
         with pytest.raises(InvalidParameter, match="regions"):
             SingularValues(arm, edge=0.1, regions=bad)
     for q in arm.random_q(rng, 5):

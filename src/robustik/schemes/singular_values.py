@@ -160,7 +160,8 @@ class SingularValues(RampedScheme):
         self._set("component_threshold", t)
         count = min(k, n)
         if self.regions is not None:
-            if not (isinstance(self.regions, (int, np.integer)) and 1 <= self.regions <= count):
+            whole = isinstance(self.regions, (int, np.integer)) and not isinstance(self.regions, bool)
+            if not (whole and 1 <= self.regions <= count):
                 raise InvalidParameter(f"regions must be an integer in [1, {count}], got {self.regions!r}")
             count = int(self.regions)
         return tuple(f"sigma_{r + 1}" for r in range(count))
@@ -192,8 +193,8 @@ class SingularValues(RampedScheme):
                 ``link``; :meth:`Robot.link_chain <robustik.model.Robot.link_chain>`).
             task_frame: The frame of the mask's rows (the controller's ``task_frame``).
 
-        The singular values that are zero at every configuration (below 1e-9 of the largest in
-        all but a few samples: a structural rank deficiency of the task) are not watched
+        The singular values that are zero at every configuration (a median over the samples below
+        1e-9 of the largest's: a structural rank deficiency of the task) are not watched
         (``regions``): no damping conditions them, and watching them would damp every step.
         """
         wx = default_task_weights(robot)
