@@ -3,35 +3,35 @@
 from __future__ import annotations
 
 from robustik import _kernel_cache
-from robustik.controller import Controller, StepRecord
-from robustik.errors import (
-    InvalidInput,
-    InvalidParameter,
-    MJCFError,
-    ModelError,
-    RobustikError,
-    SolverError,
-    UnknownLinkError,
-    URDFError,
-)
-from robustik.ik import IKBatchResult, IKResult, ik, ik_batch
-from robustik.model import Joint, Robot
-from robustik.schemes import (
-    ChanLawrence,
-    Constant,
-    Mayorga,
-    NakamuraHanafusa,
-    Paper,
-    Scheme,
-    SingularityRegion,
-    SingularValues,
-    Undamped,
-)
-from robustik.wdls import WdlsInfo, ldl_measures, wdls, wdls_info
 
-# Before anything is compiled (kernels are compiled, or loaded from the cache, at their first call;
-# importing the package calls none): see the module.
-_kernel_cache.refresh()
+# numba picks a kernel's cache folder when the kernel is defined, i.e. when its module is imported:
+# every module that defines kernels is imported here (see robustik._kernel_cache).
+with _kernel_cache.caching():
+    from robustik.controller import Controller, StepRecord
+    from robustik.errors import (
+        InvalidInput,
+        InvalidParameter,
+        MJCFError,
+        ModelError,
+        RobustikError,
+        SolverError,
+        UnknownLinkError,
+        URDFError,
+    )
+    from robustik.ik import IKBatchResult, IKResult, ik, ik_batch
+    from robustik.model import Joint, Robot
+    from robustik.schemes import (
+        ChanLawrence,
+        Constant,
+        Mayorga,
+        NakamuraHanafusa,
+        Paper,
+        Scheme,
+        SingularityRegion,
+        SingularValues,
+        Undamped,
+    )
+    from robustik.wdls import WdlsInfo, ldl_measures, wdls, wdls_info
 
 __version__ = "0.1.0"
 
