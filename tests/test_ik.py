@@ -164,6 +164,7 @@ def test_unreachable_batch_mixes_with_reachable(ur5_urdf: Robot) -> None:
 
 
 def test_timeout_stops_the_solve(panda_urdf: Robot) -> None:
+    ik(panda_urdf, transl(3.0, 0, 0), seed=0, max_iter=1)  # compiled (or loaded) before the clock starts
     t0 = time.perf_counter()
     res = ik(panda_urdf, transl(3.0, 0, 0), seed=0, max_iter=10**9, timeout=0.003)
     elapsed = time.perf_counter() - t0

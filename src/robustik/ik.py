@@ -108,28 +108,52 @@ _NINFO = 5
 # --- a monotonic clock and a counter-based random stream, both callable from compiled code -----------
 
 _CLOCK_ID = getattr(time, "CLOCK_MONOTONIC", 1)
-_HAVE_CLOCK = sys.platform != "win32"
+# The clock's C calls: clock_gettime(CLOCK_MONOTONIC) on POSIX systems; on Windows, which has no
+# clock_gettime, QueryPerformanceCounter and QueryPerformanceFrequency (monotonic, < 1 us), whose
+# addresses are registered with LLVM so that compiled code (and a cached kernel) can call them.
+_CLOCK: Literal["posix", "qpc"] = "qpc" if sys.platform == "win32" else "posix"
+_QPC_NAMES = ("QueryPerformanceCounter", "QueryPerformanceFrequency")
+if _CLOCK == "qpc":  # pragma: no cover - Windows
+    import ctypes
+
+    from llvmlite import binding as _llvm
+
+    _kernel32 = ctypes.WinDLL("kernel32")  # type: ignore[attr-defined]
+    for _name in _QPC_NAMES:
+        _llvm.add_symbol(_name, ctypes.cast(getattr(_kernel32, _name), ctypes.c_void_p).value)
 
 
 @intrinsic
 def _monotonic_ns(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    """Nanoseconds of ``clock_gettime(CLOCK_MONOTONIC)``; 0 where there is no such call (Windows)."""
+    """Nanoseconds of a monotonic clock (any epoch): see ``_CLOCK``."""
     sig = types.int64()
 
     def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        i64 = ir.IntType(64)
-        if not _HAVE_CLOCK:
-            return ir.Constant(i64, 0)
-        i32 = ir.IntType(32)
+        i32, i64 = ir.IntType(32), ir.IntType(64)
+        billion = ir.Constant(i64, 1_000_000_000)
+        zero = ir.Constant(i32, 0)
+        if _CLOCK == "qpc":
+            fnty = ir.FunctionType(i32, [i64.as_pointer()])  # BOOL (LARGE_INTEGER *)
+            counter, frequency = (
+                cgutils.get_or_insert_function(builder.module, fnty, name)  # type: ignore[no-untyped-call]
+                for name in _QPC_NAMES
+            )
+            count = cgutils.alloca_once(builder, i64)  # type: ignore[no-untyped-call]
+            per_s = cgutils.alloca_once(builder, i64)  # type: ignore[no-untyped-call]
+            builder.call(counter, [count])
+            builder.call(frequency, [per_s])
+            c, f = builder.load(count), builder.load(per_s)
+            # c / f seconds, split so that c * 1e9 never overflows: whole seconds, then the rest.
+            whole = builder.mul(builder.sdiv(c, f), billion)
+            return builder.add(whole, builder.sdiv(builder.mul(builder.srem(c, f), billion), f))
         timespec = ir.LiteralStructType([i64, i64])  # time_t and long: 64-bit on LP64 systems
         fnty = ir.FunctionType(i32, [i32, timespec.as_pointer()])
         fn = cgutils.get_or_insert_function(builder.module, fnty, "clock_gettime")  # type: ignore[no-untyped-call]
         ts = cgutils.alloca_once(builder, timespec)  # type: ignore[no-untyped-call]
         builder.call(fn, [ir.Constant(i32, _CLOCK_ID), ts])
-        zero = ir.Constant(i32, 0)
         sec = builder.load(builder.gep(ts, [zero, zero]))
         nsec = builder.load(builder.gep(ts, [zero, ir.Constant(i32, 1)]))
-        return builder.add(builder.mul(sec, ir.Constant(i64, 1_000_000_000)), nsec)
+        return builder.add(builder.mul(sec, billion), nsec)
 
     return sig, codegen
 
