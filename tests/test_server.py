@@ -234,15 +234,20 @@ def test_hostile_input_never_moves_the_arm_and_every_valid_command_is_answered()
                     replies_due += 1
             raw.send(raw.command(seq, pose))
             seq += 1
-            for _ in range(replies_due):
+            # The answers due, then the valid command's reply. A rejection may be missing: a bad
+            # command that the server read together with a newer one behind it is superseded.
+            while True:
                 msg = raw.recv()
                 if isinstance(msg, Refused):
                     assert msg.reason == Reason.NO_SESSION
+                    replies_due -= 1
                     continue
-                assert isinstance(msg, Reply) and msg.rejected, msg
+                assert isinstance(msg, Reply), msg
+                if not msg.rejected:
+                    break
                 np.testing.assert_array_equal(msg.q, q_last)  # a rejected command never moves
-            msg = raw.recv()
-            assert isinstance(msg, Reply) and not msg.rejected, msg
+                replies_due -= 1
+            assert replies_due >= 0 and msg.seq == seq - 1
             pose_to_matrix_into(T_wire, *pose)  # the server's matrix of the wire pose
             np.testing.assert_array_equal(msg.q, twin.step(T_wire))  # bit for bit: no bad step
             q_last = msg.q
@@ -254,8 +259,10 @@ def test_hostile_input_never_moves_the_arm_and_every_valid_command_is_answered()
     assert elapsed < 30.0
     assert sum(expected.values()) >= n_bad
     assert counters["accepted"] == n_good + 1 and counters["hello"] == 1
+    answered = ("nonfinite", "not_unit_quaternion", "out_of_range", "time_regressed")
     for name, count in expected.items():
-        assert counters[name] == count, name
+        assert counters[name] == count or (name in answered and counters[name] <= count), name
+    assert sum(counters[k] for k in answered) + counters["superseded"] == sum(expected[k] for k in answered)
     assert counters["received"] == n_good + 2 + sum(expected.values())
     _assert_counters_add_up(counters)
 
@@ -275,12 +282,17 @@ def test_late_rate_limited_and_invalid_pose_are_rejected():
         raw.send(raw.command(3, (5e6, *POSE0[1:])))
         msg = raw.recv()
         assert isinstance(msg, Reply) and msg.reason == Reason.INVALID_POSE
-        # 100 commands at once: the burst allowance (10 ms at 1 kHz) passes, the rest is limited.
+        # 100 commands, each sent when the answer to the previous one is in (not all at once: a
+        # backlog would be superseded), faster than the rate: the burst allowance (10 ms at 1 kHz)
+        # passes, then one command per millisecond, and the rest is limited.
+        reasons: Counter[Reason] = Counter()
+        start = time.perf_counter()
         for seq in range(4, 104):
             raw.send(raw.command(seq))
-        reasons = Counter(raw.recv().reason for _ in range(100))  # type: ignore[union-attr]
+            reasons[raw.recv().reason] += 1  # type: ignore[union-attr]
+        elapsed = time.perf_counter() - start
         assert reasons[Reason.OK] + reasons[Reason.RATE_LIMITED] == 100
-        assert 5 <= reasons[Reason.OK] <= 30 and reasons[Reason.RATE_LIMITED] >= 70
+        assert 10 <= reasons[Reason.OK] <= 10 + 1000.0 * elapsed + 1
         counters = server.counters
         raw.close()
     assert counters["late"] == 1 and counters["invalid_pose"] == 1
@@ -352,6 +364,104 @@ def test_one_kilohertz_for_two_seconds_loses_nothing():
     # Away from singularities and limits the arm tracks the slow path exactly (refined steps).
     np.testing.assert_allclose(ROBOT.fk(replies[-1].q), targets[-1], atol=1e-9)
     assert len(rtts) == n and min(rtts) > 0
+
+
+# --- overload: stale commands are superseded, every loss is counted ---------------------------
+
+
+def _stalling(seconds: float) -> tuple[threading.Event, object]:
+    """An on_step callback that stalls the server once, after the step, while the event is set."""
+    armed = threading.Event()
+
+    def on_step(q: np.ndarray, flags: int) -> None:
+        if armed.is_set():
+            armed.clear()
+            time.sleep(seconds)
+
+    return armed, on_step
+
+
+def test_commands_that_queue_up_are_superseded_by_the_newest():
+    armed, on_step = _stalling(0.2)
+    # No age check: the point is the queue, not the LATE rule (which would reject the stale ones too).
+    with running(max_age=0.0, on_step=on_step) as server:  # type: ignore[arg-type]
+        raw, stranger = Raw(server, session=31), Raw(server, session=32)
+        raw.hello()
+        poses = [matrix_to_pose(_moved(T0, i / 10)) for i in range(8)]
+        armed.set()
+        raw.send(raw.command(1, poses[1]))
+        time.sleep(0.05)  # the server is inside the stall: what follows queues up in its socket
+        for seq in (2, 3, 4):
+            raw.send(raw.command(seq, poses[seq]))
+        stranger.send(stranger.command(1, poses[0]))  # another sender's datagram in between
+        for seq in (5, 6):
+            raw.send(raw.command(seq, poses[seq]))
+        first, newest = raw.recv(), raw.recv()
+        busy = stranger.recv()
+        assert raw.no_answer(0.1)
+        counters = server.counters
+        raw.close()
+        stranger.close()
+    assert isinstance(first, Reply) and isinstance(newest, Reply)
+    assert (first.seq, newest.seq) == (1, 6) and not newest.rejected
+    assert isinstance(busy, Refused) and busy.reason == Reason.BUSY
+    # Only the newest of the queued commands ran, one bounded step from the first.
+    assert counters["superseded"] == 4 and counters["accepted"] == 2 and counters["busy"] == 1
+    assert counters["sequence_gaps"] == 0  # superseded commands were received, not lost
+    assert np.all(np.abs(newest.q - first.q) <= Controller(ROBOT, rate_hz=1000.0).max_speed * 1e-3 + 1e-12)
+    _assert_counters_add_up(counters)
+
+
+def test_superseding_needs_a_newer_command_right_behind():
+    armed, on_step = _stalling(0.2)
+    with running(max_age=0.0, on_step=on_step) as server:  # type: ignore[arg-type]
+        raw = Raw(server, session=41)
+        raw.hello()
+        armed.set()
+        raw.send(raw.command(1))
+        time.sleep(0.05)
+        # 5 then 3 (older, a replay): 5 is not superseded by it; then a bye ends the run, and a
+        # command after the bye finds no session.
+        for data in (raw.command(5), raw.command(3), Bye(raw.session, 0).encode(), raw.command(6)):
+            raw.send(data)
+        replies = [raw.recv() for _ in range(3)]
+        counters = server.counters
+        raw.close()
+    assert [(type(r).__name__, r.seq) for r in replies] == [("Reply", 1), ("Reply", 5), ("Refused", 6)]
+    assert counters["superseded"] == 0 and counters["out_of_order"] == 1 and counters["bye"] == 1
+    _assert_counters_add_up(counters)
+
+
+def test_the_client_counts_what_became_of_every_command():
+    armed, on_step = _stalling(0.3)
+    with running(on_step=on_step) as server:  # type: ignore[arg-type]
+        with TeleopClient(*server.address, timeout=0.1) as client:
+            client.hello()
+            client.send(T0)
+            with pytest.raises(CommandRejected):
+                client.send((1e7, *POSE0[1:]))  # out of range: answered, not executed
+            with pytest.raises(InvalidInput):
+                client.send(np.full((4, 4), np.nan))  # refused by the client: nothing is sent
+            armed.set()
+            with pytest.raises(TeleopTimeout):
+                client.send(T0)  # executed, but its reply comes after the stall: late
+            time.sleep(0.3)
+            reply = client.send(T0)  # reads the late reply on the way
+            counters = dict(client.counters)
+            client.drain()
+        assert not reply.rejected
+        assert _wait_for(lambda: server.counters["bye"] == 1)
+    assert counters == {
+        "sent": 4,
+        "answered": 2,
+        "rejected": 1,
+        "refused": 0,
+        "timeouts": 1,
+        "send_errors": 0,
+        "late_replies": 1,
+        "ignored": 0,
+    }
+    assert counters["sent"] == sum(counters[k] for k in ("answered", "rejected", "refused", "timeouts"))
 
 
 # --- watchdog ---------------------------------------------------------------------------------

@@ -11,7 +11,8 @@
 
 One command is in flight at a time: :meth:`TeleopClient.send` waits for its reply (up to
 ``timeout``) and discards replies to older commands. Errors are typed (:class:`TeleopError` and its
-subclasses).
+subclasses). :attr:`TeleopClient.counters` counts what became of every command sent, so that a
+loss is never silent: together with the server's counters it says where each one went.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from robustik.protocol import (
 )
 
 __all__ = [
+    "COUNTERS",
     "CommandRejected",
     "SessionLost",
     "SessionRefused",
@@ -51,6 +53,13 @@ __all__ = [
     "TeleopError",
     "TeleopTimeout",
 ]
+
+
+COUNTERS = ("sent", "answered", "rejected", "refused", "timeouts", "send_errors", "late_replies", "ignored")
+"""The client's counters: commands ``sent``, each of which ends as exactly one of ``answered``
+(executed), ``rejected`` (answered, not executed), ``refused`` (no session), ``timeouts`` (no answer
+in time) or ``send_errors`` (the socket refused it); and the datagrams that answered nothing being
+waited for: ``late_replies`` (to commands that had timed out) and ``ignored`` (anything else)."""
 
 
 class TeleopError(RobustikError):
@@ -126,9 +135,44 @@ class TeleopClient:
         self._sock.settimeout(self.timeout)
         self._rx = bytearray(2048)
         self._tx = bytearray(COMMAND.size)
+        self.counters = dict.fromkeys(COUNTERS, 0)
+        """What became of the commands sent (see :data:`COUNTERS`); ``sent`` is the sum of the
+        first five."""
+
+    def drain(self) -> int:
+        """Read the datagrams already waiting, without waiting for more; the late replies among them.
+
+        Late replies are those to commands that :meth:`send` gave up on (counted in
+        ``counters["late_replies"]``); :meth:`close` drains first, so its counts are final.
+        """
+        late = self.counters["late_replies"]
+        self._sock.setblocking(False)
+        try:
+            while True:
+                try:
+                    nbytes = self._sock.recv_into(self._rx)
+                except OSError:  # nothing more (BlockingIOError), or an ICMP error: done
+                    break
+                try:
+                    msg = decode(memoryview(self._rx)[:nbytes])
+                except ProtocolError:
+                    self.counters["ignored"] += 1
+                    continue
+                self._count_stray(msg)
+        finally:
+            self._sock.settimeout(self.timeout)
+        return self.counters["late_replies"] - late
+
+    def _count_stray(self, msg: object) -> None:
+        """Count a datagram that answers nothing being waited for."""
+        if isinstance(msg, Reply) and msg.session == self.session and msg.seq < self.seq:
+            self.counters["late_replies"] += 1
+        elif not isinstance(msg, Welcome) or msg.session != self.session:  # a repeated welcome is no news
+            self.counters["ignored"] += 1
 
     def close(self) -> None:
         """Say bye (if in a session) and close the socket."""
+        self.drain()
         if self.welcome is not None:
             try:
                 self._sock.send(Bye(self.session, time.perf_counter_ns()).encode())
@@ -169,6 +213,7 @@ class TeleopClient:
                     raise SessionRefused(
                         msg.reason, f"the server refused the session: {msg.reason.name.lower()}"
                     )
+                self._count_stray(msg)
         raise TeleopTimeout(f"no welcome from the server within {retries} x {self.timeout} s")
 
     def send(self, pose: npt.ArrayLike, *, timestamp_ns: int | None = None) -> Reply:
@@ -200,26 +245,35 @@ class TeleopClient:
         COMMAND.pack_into(
             self._tx, 0, MAGIC, VERSION, MessageType.COMMAND, 0, self.session, 0, seq, ts, *fields
         )
+        counters = self.counters
+        counters["sent"] += 1
         sent = time.perf_counter_ns()
-        self._sock_send(self._tx)
+        try:
+            self._sock_send(self._tx)
+        except TeleopTimeout:
+            counters["send_errors"] += 1
+            raise
         deadline = time.perf_counter() + self.timeout
         while True:
             msg = self._receive(deadline)
             if msg is None:
+                counters["timeouts"] += 1
                 raise TeleopTimeout(f"no reply to command {seq} within {self.timeout} s")
-            if msg.session != self.session:
-                continue
-            if isinstance(msg, Reply) and msg.seq == seq:
+            if msg.session == self.session and msg.seq == seq and isinstance(msg, Reply):
                 self.last_rtt_ns = time.perf_counter_ns() - sent
                 if msg.rejected:
+                    counters["rejected"] += 1
                     raise CommandRejected(msg)
+                counters["answered"] += 1
                 return msg
-            if isinstance(msg, Refused) and msg.seq == seq:
+            if msg.session == self.session and msg.seq == seq and isinstance(msg, Refused):
+                counters["refused"] += 1
                 self.welcome = None
                 if msg.reason == Reason.NO_SESSION:
                     raise SessionLost(msg.reason, "the server does not know this session; hello again")
                 raise SessionRefused(msg.reason, f"the server refused the command: {msg.reason.name.lower()}")
-            # A reply to an older command (it timed out) or a repeated welcome: skip it.
+            # A reply to an older command (it timed out), another session's, or a repeated welcome.
+            self._count_stray(msg)
 
     def _sock_send(self, data: bytes | bytearray) -> None:
         try:
@@ -244,9 +298,11 @@ class TeleopClient:
             try:
                 msg = decode(memoryview(self._rx)[:nbytes])
             except ProtocolError:
-                continue  # not from a server of this protocol: ignore
+                self.counters["ignored"] += 1  # not from a server of this protocol
+                continue
             if isinstance(msg, (Reply, Refused, Welcome)):
                 return msg
+            self.counters["ignored"] += 1
 
 
 def _pose_fields(pose: npt.ArrayLike) -> Pose:

@@ -57,6 +57,7 @@ __all__ = [
     "Status",
     "Welcome",
     "check_pose_or_raise",
+    "command_header",
     "decode",
     "matrix_to_pose",
     "parse_datagram",
@@ -109,8 +110,8 @@ class Status(enum.IntFlag):
 class Reason(enum.IntEnum):
     """Why a datagram was not executed; the server counts every datagram it drops by reason.
 
-    1-7 are dropped silently (no answer), 8-9 are answered with ``REFUSED`` (a ``BYE`` is never
-    answered), 10-16 with a ``REPLY`` that has :attr:`Status.REJECTED` set and the unchanged q.
+    1-7 and 17 are dropped silently (no answer), 8-9 are answered with ``REFUSED`` (a ``BYE`` is
+    never answered), 10-16 with a ``REPLY`` that has :attr:`Status.REJECTED` set and the unchanged q.
     """
 
     OK = 0
@@ -143,6 +144,9 @@ class Reason(enum.IntEnum):
     """Commands arrive faster than the control rate (beyond the burst allowance)."""
     INVALID_POSE = 16
     """The controller refused the pose (it should not happen once the checks above pass)."""
+    SUPERSEDED = 17
+    """A newer command of the same session and sender was already waiting behind it: only the
+    newest of the commands that queued up while the server was busy is executed."""
 
 
 class ProtocolError(RobustikError, ValueError):
@@ -577,6 +581,7 @@ _CMD = int(MessageType.COMMAND)
 _HELLO = int(MessageType.HELLO)
 _BYE = int(MessageType.BYE)
 _COMMAND_SIZE = COMMAND.size
+_COMMAND_HEAD = struct.Struct(COMMAND.format[:9])  # the command's fields up to seq
 _CLIENT_TYPES = frozenset((_HELLO, _CMD, _BYE))
 _SERVER_TYPES = frozenset(int(t) for t in MessageType) - _CLIENT_TYPES
 
@@ -624,6 +629,20 @@ def parse_datagram(
     if reserved or reserved2 or not session:
         return kind, Reason.BAD_HEADER, 0, 0, 0
     return kind, Reason.OK, session, 0, ts
+
+
+def command_header(data: bytearray | memoryview, nbytes: int) -> tuple[int, int]:
+    """``(session, seq)`` of a datagram whose size, prefix and type are those of a command, else ``(0, 0)``.
+
+    Only these fields are read (the server's look-ahead over the datagrams waiting in its socket);
+    :func:`parse_datagram` checks the rest.
+    """
+    if nbytes != _COMMAND_SIZE:
+        return 0, 0
+    magic, version, kind, _, session, _, seq = _COMMAND_HEAD.unpack_from(data)
+    if magic != MAGIC or version != VERSION or kind != _CMD:
+        return 0, 0
+    return session, seq
 
 
 class ReplyWriter:

@@ -12,7 +12,10 @@ and the reasons are documented in docs/protocol.md):
   older one is dropped without an answer. The sender's timestamps must not decrease
   (``TIME_REGRESSED``), and a command whose one-way delay exceeds the smallest one seen in the
   session by more than ``max_age`` is rejected as ``LATE`` (the smallest delay is tracked with a
-  slow upward leak of 100 ppm, so clock drift between the machines is tolerated).
+  slow upward leak of 100 ppm, so clock drift between the machines is tolerated). Commands that
+  queued up in the socket while the server was busy (a stall of its process) are read together,
+  and of a run of the owner's commands only the newest is executed: the others are
+  ``SUPERSEDED`` (counted, not answered), so a stall never leaves a backlog of stale commands.
 * **Bad poses** (NaN, inf, a quaternion that is not unit, a position beyond ``max_position``) are
   rejected with a reply that carries the unchanged q and ``Status.REJECTED``; the arm never moves
   on them.
@@ -50,6 +53,7 @@ from robustik.protocol import (
     ReplyWriter,
     Status,
     Welcome,
+    command_header,
     matrix_to_pose,
     parse_datagram,
     refused_datagram,
@@ -64,6 +68,7 @@ DEFAULT_PORT = 9870
 _LEAK = 1e-4  # upward leak of the smallest one-way delay [s/s]: tolerates 100 ppm of clock drift
 _IDLE_POLL_S = 0.05  # longest wait in poll(): bounds the reaction to stop() [s]
 _BURST_S = 0.01  # the rate limiter's burst allowance [s of commands]
+_BATCH = 64  # the most datagrams read in one go (those that queued up while the server was busy)
 
 _COMMAND = int(MessageType.COMMAND)
 _HELLO = int(MessageType.HELLO)
@@ -185,7 +190,12 @@ class TeleopServer:
         self._writer = ReplyWriter(n)
         self._writer.q[:] = controller.q  # raises InvalidInput if the controller was never reset
         self._T = np.eye(4)
-        self._rx = bytearray(2048)  # larger than any valid packet: a longer datagram is truncated
+        # Receive buffers, larger than any valid packet (a longer datagram is truncated), for a
+        # batch of datagrams that queued up while the server was busy; their sizes and senders.
+        self._rxs = [bytearray(2048) for _ in range(_BATCH)]
+        self._sizes = [0] * _BATCH
+        self._senders: list[tuple[str, int]] = [("", 0)] * _BATCH
+        self._newer = [False] * _BATCH
         edges = region_edges(controller.scheme)
         self._inv_edges = None if edges is None else (1.0 / edges).tolist()
         self._region = NO_REGION
@@ -297,7 +307,8 @@ class TeleopServer:
         """
         clock = time.perf_counter_ns
         sock = self._sock
-        rx = self._rx
+        rxs, sizes, senders = self._rxs, self._sizes, self._senders
+        rx = rxs[0]
         poller = select.poll()
         poller.register(sock, select.POLLIN)
         start = clock()
@@ -324,9 +335,25 @@ class TeleopServer:
                 self._socket_errors += 1
                 continue
             now = clock()
+            # What else waits in the socket queued up while this process was busy: read it too, so
+            # that of the owner's commands only the newest is executed (see _handle_batch).
+            count = 1
+            while count < _BATCH and self._received + count < limit:
+                try:
+                    sizes[count], senders[count] = sock.recvfrom_into(rxs[count])
+                except BlockingIOError:
+                    break
+                except OSError:
+                    self._socket_errors += 1
+                    break
+                count += 1
             with self._lock:
                 self._check_timers(now)  # first: a command after a gap finds the hold or expiry
-                self._handle(nbytes, addr, now)
+                if count == 1:
+                    self._handle(rx, nbytes, addr, now)
+                else:
+                    sizes[0], senders[0] = nbytes, addr
+                    self._handle_batch(count, now)
             if end is not None and now >= end:
                 break
         stop.clear()  # the server can serve again
@@ -348,9 +375,34 @@ class TeleopServer:
         self._owner = None
         self._holding = True
 
-    def _handle(self, nbytes: int, addr: tuple[str, int], now: int) -> None:
+    def _handle_batch(self, count: int, now: int) -> None:
+        """Handle ``count`` datagrams that queued up while the server was busy, oldest first.
+
+        A command of the active session is superseded (counted, neither executed nor answered) when
+        the next datagram from its owner in the batch is a newer command of the same session: only
+        the newest of a run of commands is executed, and none waits behind stale ones.
+        """
+        rxs, sizes, senders, newer = self._rxs, self._sizes, self._senders, self._newer
+        following: dict[tuple[str, int], tuple[int, int]] = {}  # sender: its next (session, seq)
+        for i in range(count - 1, -1, -1):
+            session, seq = header = command_header(rxs[i], sizes[i])
+            after = following.get(senders[i])
+            newer[i] = session != 0 and after is not None and after[0] == session and after[1] > seq
+            following[senders[i]] = header
+        for i in range(count):
+            if newer[i] and senders[i] == self._owner:
+                session, seq = command_header(rxs[i], sizes[i])
+                if session == self._session and seq > self._last_seq:
+                    self._received += 1
+                    self._counts[Reason.SUPERSEDED] += 1
+                    self._gaps += seq - self._last_seq - 1
+                    self._last_seq = seq
+                    continue
+            self._handle(rxs[i], sizes[i], senders[i], now)
+
+    def _handle(self, rx: bytearray, nbytes: int, addr: tuple[str, int], now: int) -> None:
         self._received += 1
-        mtype, reason, session, seq, ts = parse_datagram(self._rx, nbytes, self._T, self.max_position)
+        mtype, reason, session, seq, ts = parse_datagram(rx, nbytes, self._T, self.max_position)
         if reason and reason < _FIRST_REFUSED:
             self._counts[reason] += 1
         elif mtype == _COMMAND:
