@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 
-.PHONY: demo test lint bench tracking clean
+.PHONY: demo test lint bench tracking soak clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -45,6 +45,11 @@ bench: $(VENV)/.test-installed
 tracking: $(VENV)/.bench-installed
 	$(BIN)/python benchmarks/bench_tracking.py --peers pink,pink-noposture,mink \
 		--markdown docs/tracking.md --json out/tracking.json
+
+# The teleoperation server for 10 minutes at 1 kHz with hostile packets and client restarts; writes
+# docs/soak.md (memory, latency, counters) and fails if a check fails.
+soak: $(VENV)/.test-installed
+	$(BIN)/python benchmarks/soak_server.py --minutes 10 --markdown docs/soak.md
 
 # Also drops the compiled-kernel caches (importing robustik drops them by itself when a module with
 # kernels has changed, since numba keys a cache on its own source file only: robustik._kernel_cache).

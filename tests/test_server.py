@@ -695,15 +695,34 @@ def test_every_reason_is_exercised_by_these_tests():
 def test_benchmark_script_runs():
     script = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_server.py"
     result = subprocess.run(
-        [sys.executable, str(script), "--seconds", "0.2", "--fast-seconds", "0.2"],
+        [sys.executable, str(script), "--seconds", "0.2", "--fast-seconds", "0.2", "--busy", "1"],
         capture_output=True,
         text=True,
         timeout=300,
         check=False,
     )
     assert result.returncode == 0, result.stderr
-    rows = [line for line in result.stdout.splitlines() if re.match(r"\s*(300Hz|1kHz|max) \|", line)]
-    assert len(rows) == 3
+    rows = [line for line in result.stdout.splitlines() if re.match(r"\s*(300Hz|1kHz|1kHz\+1|max) \|", line)]
+    assert len(rows) == 4
+    for row in rows:  # sent = answered + rejected + lost, and no loss that neither side counted
+        sent, answered, rejected = map(int, row.split("|")[1].split())
+        lost, _, _, _, unreported = map(int, row.split("|")[2].split())
+        assert sent == answered + rejected + lost and unreported == 0, row
+
+
+def test_soak_script_runs_and_its_checks_pass():
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / "soak_server.py"
+    result = subprocess.run(
+        [sys.executable, str(script), "--seconds", "3"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "- Checks: all passed; the server exited with 0 on SIGINT" in result.stdout
+    counts = dict(re.findall(r"^- ([a-z ()_]+): ([\d,]+)$", result.stdout, re.M))
+    assert int(counts["hostile sent"].replace(",", "")) > 100  # 10 % of about 3000
 
 
 def test_teleop_drives_a_server_through_a_scenario(capsys):
