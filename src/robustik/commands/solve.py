@@ -42,7 +42,7 @@ from robustik.commands.common import add_robot_arguments, robot_from_args
 from robustik.errors import InvalidInput, RobustikError
 from robustik.ik import IKBatchResult, ik, ik_batch
 from robustik.model import Robot
-from robustik.spatial import FloatArray, quat_to_matrix, rpy_to_matrix, transform
+from robustik.spatial import FloatArray, quat_to_matrix, rpy_to_matrix, transform, validate_pose
 
 __all__ = ["CSV_COLUMNS", "add_parser", "read_targets", "run", "write_results"]
 
@@ -136,8 +136,9 @@ def read_targets(path: Path) -> FloatArray:
     """Targets (N, 4, 4) from a ``.csv``/``.txt`` or ``.npy`` file (formats in the module docstring).
 
     Raises:
-        InvalidInput: a file that cannot be read, a wrong column count or shape, a non-number, NaN or
-            inf, a quaternion that is not unit, or a matrix that is not a rigid transform.
+        InvalidInput: a file that cannot be read, no targets, a wrong column count or shape, a
+            non-number (or a complex one), NaN or inf, a quaternion that is not unit, or a matrix that
+            is not a rigid transform.
     """
     suffix = path.suffix.lower()
     if suffix in (".csv", ".txt"):
@@ -145,15 +146,19 @@ def read_targets(path: Path) -> FloatArray:
     if suffix == ".npy":
         try:
             data = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise InvalidInput(f"{path}: not a readable .npy file: {exc}") from None
-        if not np.issubdtype(data.dtype, np.number):
-            raise InvalidInput(f"{path}: expected a numeric array, got dtype {data.dtype}")
+        except Exception as exc:  # numpy's header parser raises many types: TokenError, SyntaxError, ...
+            raise InvalidInput(f"{path}: not a readable .npy file: {type(exc).__name__}: {exc}") from None
+        if not (np.issubdtype(data.dtype, np.integer) or np.issubdtype(data.dtype, np.floating)):
+            raise InvalidInput(f"{path}: expected an array of real numbers, got dtype {data.dtype}")
+        if data.ndim >= 1 and data.shape[0] == 0:
+            raise InvalidInput(f"{path}: no targets (the array has shape {data.shape})")
         data = data.astype(np.float64)
         if data.ndim == 2 and data.shape[1] == 7:
             return _poses_from_rows(data, str(path))
         if data.ndim == 3 and data.shape[1:] == (4, 4):
-            return np.asarray(data, dtype=np.float64)
+            for i, T in enumerate(data):
+                validate_pose(T, f"{path}: target {i}")
+            return np.ascontiguousarray(data)
         raise InvalidInput(
             f"{path}: expected shape (N, 7) (x y z qx qy qz qw) or (N, 4, 4), got {data.shape}"
         )

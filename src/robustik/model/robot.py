@@ -92,10 +92,10 @@ class Joint:
         axis = np.asarray(self.axis, dtype=float)
         if axis.shape != (3,) or not np.all(np.isfinite(axis)):
             raise ModelError(f"joint {self.name!r}: the axis must be 3 finite numbers, got {axis}")
-        norm = float(np.linalg.norm(axis))
+        norm = math.hypot(*axis.tolist())  # scaled: no overflow for large components
         if norm < 1e-9:
             raise ModelError(f"joint {self.name!r}: the axis {axis.tolist()} has zero length")
-        lower, upper = float(self.lower), float(self.upper)
+        lower, upper = float(self.lower) + 0.0, float(self.upper) + 0.0  # + 0.0: no -0.0 limit
         if self.type == "continuous":
             lower, upper = -math.inf, math.inf
         if math.isnan(lower) or math.isnan(upper):
@@ -213,7 +213,8 @@ class Robot:
         reach: An upper bound [m] of the distance from the base origin to the tip origin over all
             configurations within the limits: the sum of the lengths of the constant translations
             along the chain plus the largest travel of each prismatic joint (of a mimic joint, over its
-            master's range; over its own where that is unbounded). Used for the task
+            master's range; for a slide that follows a continuous joint, over one turn of it within
+            [-pi, pi]: no bound holds for all turns). Used for the task
             weighting NORM = pi / reach of the paper's equation (30).
     """
 
@@ -278,17 +279,20 @@ class Robot:
             frames[k, 14] = a
             frames[k, 15] = 1.0 if first[k] else 0.0
             plain = plain and self.joint_variables[k] == k and a == 1.0 and b == 0.0
-            reach += float(np.linalg.norm(j.origin[:3, 3]))
+            reach += math.hypot(*j.origin[:3, 3].tolist())  # scaled: no overflow
             if j.type == "prismatic":
-                travel = max(abs(a * master.lower + b), abs(a * master.upper + b))
-                # A slide that follows a continuous joint: its own (finite) limits bound it.
-                reach += travel if math.isfinite(travel) else max(abs(j.lower), abs(j.upper))
+                # Over the master's range (its own limits do not hold a mimic joint); a continuous
+                # master, over one turn (within [-pi, pi], as random_q draws it).
+                lo, hi = (master.lower, master.upper) if master.type != "continuous" else (-math.pi, math.pi)
+                reach += abs(b) if a == 0.0 else max(abs(a * lo + b), abs(a * hi + b))
             previous_c_inv = C.T
         F = previous_c_inv @ self.tip
         frames[m, :9] = F[:3, :3].ravel()
         frames[m, 9:12] = F[:3, 3]
         frames[m, 12] = PLAIN if plain else COUPLED
-        reach += float(np.linalg.norm(self.tip[:3, 3]))
+        reach += math.hypot(*self.tip[:3, 3].tolist())
+        if not math.isfinite(reach):
+            raise ModelError(f"the chain's reach overflows ({reach}): its offsets or travels are too large")
         self.reach = reach
         self._coupling = (self._frozen([a for _, a, _ in drives]), self._frozen([b for _, _, b in drives]))
         frames.setflags(write=False)
