@@ -16,9 +16,14 @@ from robustik.errors import InvalidInput, InvalidParameter, ModelError
 from robustik.model.kinematics import COUPLED, PLAIN, PRISMATIC, REVOLUTE, chain_batch, chain_single
 from robustik.spatial import FloatArray
 
-__all__ = ["Joint", "JointType", "Mimic", "Robot"]
+__all__ = ["MAX_MIMIC_RATIO", "MAX_REACH", "Joint", "JointType", "Mimic", "Robot"]
 
 JointType = Literal["revolute", "prismatic", "continuous"]
+_HALF_MAX = 0.5 * np.finfo(float).max  # limits up to this have a finite difference
+MAX_REACH = 1e150
+"""The largest reach of a chain [m]: the squares of its lengths (in J J^T, say) stay finite."""
+MAX_MIMIC_RATIO = 1e6
+"""The largest magnitude of a mimic joint's multiplier (a transmission ratio)."""
 _JOINT_TYPES = ("revolute", "prismatic", "continuous")
 
 
@@ -39,7 +44,8 @@ class Mimic:
 
     Attributes:
         joint: The master joint's name.
-        multiplier: [rad/rad], [m/m], [m/rad] or [rad/m] by the two joints' types.
+        multiplier: [rad/rad], [m/m], [m/rad] or [rad/m] by the two joints' types; at most
+            :data:`MAX_MIMIC_RATIO` in magnitude.
         offset: [rad] or [m], by the mimic joint's type.
     """
 
@@ -55,6 +61,11 @@ class Mimic:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ModelError(f"mimic of {self.joint!r}: {what} must be a finite number, got {value!r}")
             object.__setattr__(self, what, float(value))
+        if abs(self.multiplier) > MAX_MIMIC_RATIO:
+            raise ModelError(
+                f"mimic of {self.joint!r}: the multiplier {self.multiplier} exceeds {MAX_MIMIC_RATIO:g} "
+                "in magnitude (the Jacobian's column would overflow)"
+            )
 
 
 @dataclass(frozen=True)
@@ -214,7 +225,7 @@ class Robot:
             configurations within the limits: the sum of the lengths of the constant translations
             along the chain plus the largest travel of each prismatic joint (of a mimic joint, over its
             master's range; for a slide that follows a continuous joint, over one turn of it within
-            [-pi, pi]: no bound holds for all turns). Used for the task
+            [-pi, pi]: no bound holds for all turns); at most :data:`MAX_REACH`. Used for the task
             weighting NORM = pi / reach of the paper's equation (30).
     """
 
@@ -291,8 +302,11 @@ class Robot:
         frames[m, 9:12] = F[:3, 3]
         frames[m, 12] = PLAIN if plain else COUPLED
         reach += math.hypot(*self.tip[:3, 3].tolist())
-        if not math.isfinite(reach):
-            raise ModelError(f"the chain's reach overflows ({reach}): its offsets or travels are too large")
+        if not reach <= MAX_REACH:
+            raise ModelError(
+                f"the chain's reach {reach} m exceeds {MAX_REACH:g} m: its offsets or travels are too large "
+                "for the arithmetic of its kinematics"
+            )
         self.reach = reach
         self._coupling = (self._frozen([a for _, a, _ in drives]), self._frozen([b for _, _, b in drives]))
         frames.setflags(write=False)
@@ -506,13 +520,17 @@ class Robot:
         lo = np.where(np.isfinite(self.lower), self.lower, -math.pi)
         hi = np.where(np.isfinite(self.upper), self.upper, math.pi)
         shape = (self.n,) if size is None else (size, self.n)
-        return rng.uniform(lo, hi, size=shape)
+        if np.all(np.abs(lo) <= _HALF_MAX) and np.all(np.abs(hi) <= _HALF_MAX):
+            return rng.uniform(lo, hi, size=shape)
+        u = rng.random(shape)  # a range too wide for hi - lo: the same law without the difference
+        return np.clip((1.0 - u) * lo + u * hi, lo, hi)
 
     def mid_q(self) -> FloatArray:
         """The middle of each joint range (0 for continuous joints)."""
         lo = np.where(np.isfinite(self.lower), self.lower, 0.0)
         hi = np.where(np.isfinite(self.upper), self.upper, 0.0)
-        return 0.5 * (lo + hi)
+        # No overflow; clipped, as halving a subnormal can round it out of the range.
+        return np.clip(0.5 * lo + 0.5 * hi, lo, hi)
 
     def within_limits(self, q: npt.ArrayLike, tol: float = 0.0) -> bool:
         """Whether every joint of ``q`` (..., n) lies within [lower - tol, upper + tol]."""
