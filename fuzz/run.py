@@ -66,10 +66,13 @@ def run(target: str, seconds: float, work: Path) -> dict[str, object]:
 def main() -> int:
     """Fuzz the targets named (default all) and print a table."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("targets", nargs="*", choices=[[], *TARGETS], default=list(TARGETS))
+    parser.add_argument("targets", nargs="*", help=f"targets to run (default all: {' '.join(TARGETS)})")
     parser.add_argument("--seconds", type=float, default=600.0, help="time budget per target [s]")
     parser.add_argument("--work", type=Path, default=FUZZ.parent / ".fuzz", help="corpora and findings")
     args = parser.parse_args()
+    unknown = sorted(set(args.targets) - set(TARGETS))
+    if unknown:
+        parser.error(f"unknown targets {unknown}; the targets are {', '.join(TARGETS)}")
     results = [run(t, args.seconds, args.work) for t in (args.targets or TARGETS)]
     print(f"{'target':<8} {'executions':>11} {'exec/s':>7} {'coverage':>8} {'corpus':>6}  findings")
     for r in results:
