@@ -109,17 +109,19 @@ def wdls_forward_bound(
 ) -> float:
     """A bound of ``||dq - wdls_exact(...)||`` that backward errors of ``factor (m + n) u`` give.
 
-    The solve of ``P y = r`` (and the rounding of ``r``) errs by the backward error over the
-    smallest eigenvalue of P; ``Jw^T y`` adds its own rounding; ``Wq`` and ``+ v`` theirs.
+    A perturbation ``dP`` of the solve of ``P y = r`` (and ``dr`` of the rounding of ``r``) moves
+    ``z = Jw^T P^-1 r`` by ``Jw^T P^-1 (dr - dP y)``, where ``||Jw^T P^-1|| = max s / (s^2 + alpha)``
+    over the singular values s of Jw; ``Jw^T y`` adds its own rounding; ``Wq`` and ``+ v`` theirs.
     """
     m, n = J.shape
     v = np.zeros(n) if v is None else v
     Jw, r, _ = _normal_equations(J, dx, wx, wq, damping, v)
     P = Jw @ Jw.T + damping * np.eye(m)
-    lam = max(float(np.linalg.eigvalsh(P)[0]), damping, 1e-300)
     y = np.linalg.solve(P, r)
+    s = np.linalg.svd(Jw, compute_uv=False) if Jw.size else np.zeros(1)
+    gain = float(np.max(s / np.maximum(s * s + damping, 1e-300)))  # ||Jw^T P^-1||
     norm_jw, norm_y = np.linalg.norm(Jw, 2), np.linalg.norm(y)
     r_scale = np.linalg.norm(wx * dx) + np.linalg.norm(wx[:, None] * J, 2) * np.linalg.norm(v)
     gamma = factor * (m + n) * U
-    z_error = gamma * (norm_jw * (np.linalg.norm(P, 2) * norm_y + r_scale) / lam + norm_jw * norm_y)
+    z_error = gamma * (gain * (np.linalg.norm(P, 2) * norm_y + r_scale) + norm_jw * norm_y)
     return float(z_error * wq.max() + 2 * U * (np.linalg.norm(dq) + np.linalg.norm(v)))

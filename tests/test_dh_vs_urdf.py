@@ -10,12 +10,12 @@ constant over 100 random configurations and equal to a simple documented express
   ``base_link`` is turned half a turn about z from the DH base, which is the URDF's ``base`` frame) and
   B = identity (the DH flange is ``tool0``).
 
-example-robot-data ships no Puma 560 URDF, so ``puma560()`` is not compared.
+example-robot-data ships no Puma 560 URDF: ``puma560()`` is compared with the product of the DH
+matrices of its published table instead.
 """
 
 from __future__ import annotations
 
-import importlib.metadata
 import math
 from pathlib import Path
 
@@ -157,12 +157,30 @@ def test_ur5_limits_agree_where_the_urdf_states_them():
     np.testing.assert_allclose(dh.max_speed, urdf.max_speed, rtol=0.02)
 
 
-def test_puma560_has_no_urdf_in_example_robot_data():
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("example-robot-data is not installed")
-    found = [f for f in dist.files or () if "puma" in f.as_posix().lower() and f.suffix == ".urdf"]
-    if found:
-        pytest.skip(f"a Puma URDF is now shipped ({found[0]}); its comparison with puma560() is not written")
-    pytest.skip(f"example-robot-data {dist.version} ships no Puma 560 URDF; puma560() is not compared")
+# The Puma 560's table as published (Corke and Armstrong-Helouvry 1994, standard DH): example-robot-data
+# ships no Puma 560 URDF, so puma560() is checked against the product of its DH matrices instead.
+PUMA_A = (0.0, 0.4318, 0.0203, 0.0, 0.0, 0.0)
+PUMA_D = (0.0, 0.0, 0.15005, 0.4318, 0.0, 0.0)
+PUMA_ALPHA_DEG = (90, 0, -90, 90, -90, 0)
+PUMA_LIMITS_DEG = ((-160, 160), (-45, 225), (-225, 45), (-110, 170), (-100, 100), (-266, 266))
+
+
+def _standard_dh(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
+    """Rz(theta) Tz(d) Tx(a) Rx(alpha), written out."""
+    ct, st, ca, sa = math.cos(theta), math.sin(theta), math.cos(alpha), math.sin(alpha)
+    return np.array(
+        [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]]
+    )
+
+
+def test_puma560_matches_its_published_dh_table(rng):
+    robot = robots.puma560()
+    np.testing.assert_array_equal(robot.lower, np.radians([lo for lo, _ in PUMA_LIMITS_DEG]))
+    np.testing.assert_array_equal(robot.upper, np.radians([hi for _, hi in PUMA_LIMITS_DEG]))
+    for q in robot.random_q(rng, 100):
+        T = np.eye(4)
+        for i in range(6):
+            T = T @ _standard_dh(q[i], PUMA_D[i], PUMA_A[i], math.radians(PUMA_ALPHA_DEG[i]))
+        # Two ways of rounding six products of 4 x 4 matrices whose entries are at most ~1 (m or
+        # unitless): a few ulps apart.
+        np.testing.assert_allclose(robot.fk(q), T, rtol=0, atol=5e-15)

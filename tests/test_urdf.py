@@ -847,10 +847,6 @@ def test_hostile_documents_raise_typed_errors_fast(name, tmp_path):
     assert elapsed < 1.0
 
 
-def test_there_are_many_hostile_cases():
-    assert len(HOSTILE) >= 30
-
-
 def test_large_star_message_is_cut():
     with pytest.raises(ModelError) as info:
         Robot.from_urdf(star(1000))

@@ -6,6 +6,7 @@ import numba as nb
 import numpy as np
 import pytest
 
+from oracles import wdls_backward_error, wdls_exact, wdls_forward_bound
 from robustik.errors import InvalidInput, InvalidParameter, RobustikError, SolverError
 from robustik.wdls import (
     DAMPING_FLOOR_REL,
@@ -290,8 +291,11 @@ def test_exact_singularity_undamped_uses_the_floor(rng):
     np.testing.assert_allclose(info.damping_used, floor, rtol=1e-12)
     # The floored solution is the solve with that damping, and the minimiser of its cost.
     np.testing.assert_array_equal(info.dq, wdls(J, dx, wx, wq, info.damping_used))
-    want = oracle(J, dx, wx, wq, info.damping_used)
-    np.testing.assert_allclose(info.dq, want, rtol=1e-3, atol=1e-6 * np.linalg.norm(want))
+    # With a damping of about 1e-12, P has a condition number near 1e12: the step is as close to the
+    # exact one (rational arithmetic) as a backward-stable solve of it can be (tests/oracles.py).
+    assert wdls_backward_error(J, dx, wx, wq, info.damping_used, info.dq) <= 4.0
+    exact = wdls_exact(J, dx, wx, wq, info.damping_used)
+    assert np.linalg.norm(info.dq - exact) <= wdls_forward_bound(J, dx, wx, wq, info.damping_used, info.dq)
     assert info.dq[3] == 0.0  # a zero column gets no motion
 
 
@@ -303,11 +307,51 @@ def test_fewer_joints_than_rows_undamped(rng):
         assert info.floored
         assert 0.0 < info.damping_used < 1e-9
         np.testing.assert_array_equal(info.dq, wdls(J, dx, wx, wq, info.damping_used))
-        # ~ the weighted least-squares solution (what the floor approaches); its residual is optimal.
+        # The exact step of the floor's damping, to what a backward-stable solve of P allows: P is
+        # singular but for the floor, and y's component along the null space of Jw^T, |r| / floor,
+        # rounds away in Jw^T y (errors of about 1e-5 of the step here, bounds of about 1e-2) ...
+        exact = wdls_exact(J, dx, wx, wq, info.damping_used)
+        assert np.linalg.norm(info.dq - exact) <= wdls_forward_bound(
+            J, dx, wx, wq, info.damping_used, info.dq
+        )
+        # ... which is the weighted least-squares solution to within the floor's damping (it moves
+        # the minimiser by about damping / sigma_min^2 relative), with a residual as small.
         ls = np.linalg.lstsq(wx[:, None] * J, wx * dx, rcond=None)[0]
-        np.testing.assert_allclose(info.dq, ls, rtol=1e-3, atol=1e-6)
+        sigma_min = np.linalg.svd(wx[:, None] * J * wq, compute_uv=False)[-1]
+        assert np.linalg.norm(exact - ls) <= 4 * info.damping_used / sigma_min**2 * np.linalg.norm(ls) + 1e-14
         r_ls = np.linalg.norm(wx * (dx - J @ ls))
         assert np.linalg.norm(wx * (dx - J @ info.dq)) <= r_ls * (1 + 1e-8)
+
+
+# An open finding (the property tests found its kind): for n < m, P = Jw Jw^T is singular by
+# construction, yet the pivot test (a pivot not above 1e-12 max P_ii counts as zero) can miss it when
+# the leading block is ill-conditioned: the last pivot's rounding residue, about u ||P|| cond, passes
+# for a positive pivot. The step then uses 1 / (that residue) where the floor was meant.
+OPEN_N_BELOW_M = (
+    [
+        [44.864705724357002, -0.77090960034705558, -22.131631155861925, 51.064993761967727],
+        [-46.984512822384133, -73.539827666374336, -3.7527726329933895, 14.072303133409580],
+        [-72.280193293291831, -29.981537229451821, 21.612674948446138, -57.636651015537900],
+        [-5.8165093073953118, 17.262052618660736, 0.49999459057455903, 9.7540912309915413],
+        [-37.566063767868982, -10.840398359874458, -0.011149647643789768, 4.0482108074873864],
+        [-45.764909964094940, -69.134841688395994, -86.745806606063027, -46.140841244939828],
+    ],
+    [73.083474682883832, -7.4207184278859870, 47.189017151456532, -94.295495782114457, 46.444640842273856,
+     -11.115370984300265],  # the fifth column
+    [-0.03608580371340101, -0.3750546347704213, 0.34240288025363425, -0.126329185744784, 0.09779525607439965,
+     -0.41740539478331984],
+)  # fmt: skip
+
+
+@pytest.mark.xfail(strict=True, reason="open: the floor is missed for this n < m case (see OPEN_N_BELOW_M)")
+def test_fewer_joints_than_rows_always_take_the_floor():
+    J = np.column_stack([np.array(OPEN_N_BELOW_M[0]), OPEN_N_BELOW_M[1]])
+    dx = np.array(OPEN_N_BELOW_M[2])
+    ones6, ones5 = np.ones(6), np.ones(5)
+    info = wdls_info(J, dx, ones6, ones5, 0.0)
+    ls = np.linalg.lstsq(J, dx, rcond=None)[0]
+    assert info.floored
+    np.testing.assert_allclose(info.dq, ls, rtol=1e-6)
 
 
 def test_floor_for_a_zero_jacobian():
