@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 
-.PHONY: demo test lint bench tracking soak clean
+.PHONY: demo test lint bench tracking fuzz faults soak clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -27,16 +27,29 @@ demo: $(VENV)/.demo-installed
 	$(BIN)/robustik demo
 
 lint: $(VENV)/.test-installed
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks fuzz faults
+	$(BIN)/ruff format --check src tests benchmarks fuzz faults
 
 # The browser tests drive the system's Chromium (Playwright's own browser download is not used).
 CHROMIUM ?= /usr/bin/chromium
 $(CHROMIUM):
 	apt-get update && apt-get install -y chromium
 
+# The suite, then the property tests of the compiled kernels (marked "compiled") with every array
+# access checked: NUMBA_BOUNDSCHECK=1 (those kernels get a cache of their own: robustik._kernel_cache).
 test: lint $(CHROMIUM)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not compiled"
+	NUMBA_BOUNDSCHECK=1 $(BIN)/python -m pytest -q -m compiled
+
+# Each fuzz target for FUZZ_SECONDS (make test runs them for a few seconds); corpora and findings in
+# .fuzz/ (see fuzz/run.py).
+FUZZ_SECONDS ?= 600
+fuzz: $(VENV)/.test-installed
+	$(BIN)/python fuzz/run.py --seconds $(FUZZ_SECONDS)
+
+# Planted faults, each in a scratch copy (.faults/), and the tests that must catch them.
+faults: $(VENV)/.test-installed
+	$(BIN)/python faults/plant.py
 
 bench: $(VENV)/.test-installed
 	$(BIN)/python benchmarks/bench_kinematics.py
@@ -51,8 +64,8 @@ tracking: $(VENV)/.bench-installed
 soak: $(VENV)/.test-installed
 	$(BIN)/python benchmarks/soak_server.py --minutes 10 --markdown docs/soak.md
 
-# Also drops the compiled-kernel caches (importing robustik drops them by itself when a module with
-# kernels has changed, since numba keys a cache on its own source file only: robustik._kernel_cache).
+# The compiled kernels are cached outside the tree (robustik._kernel_cache: ~/.cache/robustik on
+# Linux, ROBUSTIK_CACHE_DIR to move it); this also drops caches an older version left in src/.
 clean:
-	rm -rf $(VENV) build dist .pytest_cache .ruff_cache
+	rm -rf $(VENV) build dist .pytest_cache .ruff_cache .fuzz .faults
 	find src -name '*.nbi' -delete -o -name '*.nbc' -delete

@@ -395,6 +395,25 @@ def test_builtin_arms_track_random_paths_within_their_limits(name, seed):
         q = nxt
 
 
+@settings(PROPERTY, max_examples=200)
+@given(robots_(mimic=False), st.integers(0, 2**32 - 1))
+def test_scaled_steps_stay_within_the_limits(robot_seed, seed):
+    # The paper's method as printed (Controller.literal): one solve scaled to the speed limits, then
+    # clipped at the position limits. Commands beyond the limits: the clip is what holds the arm.
+    robot, _ = robot_seed
+    rng = np.random.default_rng(seed)
+    ctrl = Controller.literal(robot, rate_hz=100.0)
+    ctrl.reset(robot.random_q(rng))
+    bound = ctrl.max_speed * ctrl.dt * (1 + 1e-12)
+    q = ctrl.q
+    target = robot.fk(robot.random_q(rng) * 1.5)  # the pose of a q with joints past their limits
+    for _ in range(40):
+        nxt = ctrl.step(target)
+        assert np.all(np.isfinite(nxt)) and robot.within_limits(nxt), (nxt, robot.lower, robot.upper)
+        assert np.all(np.abs(nxt - q) <= bound)
+        q = nxt
+
+
 def test_bounds_are_checked_when_asked():
     # The dedicated run sets NUMBA_BOUNDSCHECK=1: then an access out of bounds in a kernel raises.
     if os.environ.get("NUMBA_BOUNDSCHECK") != "1":
