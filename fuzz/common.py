@@ -88,6 +88,17 @@ def cases(name: str) -> list[Path]:
     return sorted(p for d in folders for p in d.iterdir() if p.is_file())
 
 
+def check_loader(load: Callable[[], object], seed: bytes) -> None:
+    """A loader's promise: a typed project error, or a robot that keeps :func:`check_robot`'s."""
+    from robustik import RobustikError
+
+    try:
+        robot = load()
+    except RobustikError:
+        return
+    check_robot(robot, seed)
+
+
 def check_robot(robot: object, seed: bytes) -> None:
     """The promises of a loaded model: a consistent chain that a controller drives safely.
 

@@ -18,7 +18,7 @@ from collections.abc import Iterator
 import common
 
 with common.instrumented(__name__ == "__main__", "yourdfpy"):
-    from robustik import Robot, RobustikError
+    from robustik import Robot
 
 SPECIAL = (
     *(0.0, -0.0, 1.0, -1.0, 0.5, 0.1, 0.3, -0.2, math.pi, -math.pi, 2 * math.pi, 1e-9, 1e-12),
@@ -74,11 +74,7 @@ def document(data: bytes) -> str:
 
 def check(data: bytes) -> None:
     """Load the chain of ``data`` and check the result."""
-    try:
-        robot = Robot.from_urdf(document(data))
-    except RobustikError:
-        return
-    common.check_robot(robot, data)
+    common.check_loader(lambda: Robot.from_urdf(document(data)), data)
 
 
 if __name__ == "__main__":

@@ -12,16 +12,12 @@ import sys
 import common
 
 with common.instrumented(__name__ == "__main__"):
-    from robustik import Robot, RobustikError
+    from robustik import Robot
 
 
 def check(data: bytes) -> None:
     """Load ``data`` as an MJCF document and check the result."""
-    try:
-        robot = Robot.from_mjcf(data)
-    except RobustikError:
-        return
-    common.check_robot(robot, data)
+    common.check_loader(lambda: Robot.from_mjcf(data), data)
 
 
 if __name__ == "__main__":

@@ -11,16 +11,12 @@ import sys
 import common
 
 with common.instrumented(__name__ == "__main__", "yourdfpy"):
-    from robustik import Robot, RobustikError
+    from robustik import Robot
 
 
 def check(data: bytes) -> None:
     """Load ``data`` as a URDF document and check the result."""
-    try:
-        robot = Robot.from_urdf(data)
-    except RobustikError:
-        return
-    common.check_robot(robot, data)
+    common.check_loader(lambda: Robot.from_urdf(data), data)
 
 
 if __name__ == "__main__":

@@ -27,16 +27,24 @@ def _normal_equations(
     return wx[:, None] * J[:, free] * wq[free], wx * (dx - J @ v), free
 
 
-def _scale(J, dx, wx, wq, damping, v, Jw, r, z):  # type: ignore[no-untyped-def]
+def _r_scale(J: np.ndarray, dx: np.ndarray, wx: np.ndarray, v: np.ndarray) -> float:
+    """What the rounding of ``r = Wx (dx - J v)`` scales with."""
+    return float(np.linalg.norm(wx * dx) + np.linalg.norm(wx[:, None] * J, 2) * np.linalg.norm(v))
+
+
+def _scale(
+    J: np.ndarray, dx: np.ndarray, wx: np.ndarray, wq: np.ndarray, damping: float, v: np.ndarray,
+    Jw: np.ndarray, r: np.ndarray, z: np.ndarray,
+) -> float:  # fmt: skip
     """The bound of the residual, in units of (m + n) u (see the module docstring)."""
     m = J.shape[0]
     free = wq > 0
     y = np.linalg.solve(Jw @ Jw.T + damping * np.eye(m), r) if damping > 0 or m <= Jw.shape[1] else r
     norm_jw = np.linalg.norm(Jw, 2)
     norm_y = max(np.linalg.norm(y), np.linalg.norm(z) / max(norm_jw, 1e-300))
-    return (
+    return float(
         norm_jw * (norm_jw**2 + damping) * norm_y
-        + norm_jw * (np.linalg.norm(wx * dx) + np.linalg.norm(wx[:, None] * J, 2) * np.linalg.norm(v))
+        + norm_jw * _r_scale(J, dx, wx, v)
         + (norm_jw**2 + damping) * np.linalg.norm(v[free] / wq[free])
     )
 
@@ -121,7 +129,7 @@ def wdls_forward_bound(
     s = np.linalg.svd(Jw, compute_uv=False) if Jw.size else np.zeros(1)
     gain = float(np.max(s / np.maximum(s * s + damping, 1e-300)))  # ||Jw^T P^-1||
     norm_jw, norm_y = np.linalg.norm(Jw, 2), np.linalg.norm(y)
-    r_scale = np.linalg.norm(wx * dx) + np.linalg.norm(wx[:, None] * J, 2) * np.linalg.norm(v)
+    r_scale = _r_scale(J, dx, wx, v)
     gamma = factor * (m + n) * U
     z_error = gamma * (gain * (np.linalg.norm(P, 2) * norm_y + r_scale) + norm_jw * norm_y)
     return float(z_error * wq.max() + 2 * U * (np.linalg.norm(dq) + np.linalg.norm(v)))
