@@ -89,7 +89,7 @@ FAULTS = (
         "superseded-uncounted",
         "a superseded command does not use up its sequence number (a replay of it would run later)",
         (("src/robustik/server.py",
-          "self._gaps += seq - self._last_seq - 1\n                    self._last_seq = seq\n", ""),),
+          "self._gaps += seq - self._last_seq - 1\n                    self._last_seq = seq\n", "pass\n"),),
         ("tests/test_server.py::test_commands_that_queue_up_are_superseded_by_the_newest",),
     ),
     Fault(
@@ -207,7 +207,7 @@ def main() -> int:
         if not caught:
             missed += 1
             print(out[-3000:])
-        by = failed[0] if failed else f"(pytest exit {code})"
+        by = failed[0][:100] if failed else f"(pytest exit {code})"
         print(f"{fault.name:<26} {'yes' if caught else 'NO':<7} {seconds:>5.0f}s  {by}")
     _copy_tree()  # leave the copy unchanged
     return 1 if missed else 0
