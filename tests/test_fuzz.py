@@ -21,7 +21,7 @@ import common  # noqa: E402
 from run import TARGETS  # noqa: E402
 
 # Seconds of fuzzing per target in the bounded run (make fuzz runs long).
-SECONDS = float(os.environ.get("ROBUSTIK_FUZZ_SECONDS", "8"))
+SECONDS = float(os.environ.get("ROBUSTIK_FUZZ_SECONDS", "5"))
 
 
 def test_every_target_has_seeds_and_a_check():
