@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 
-.PHONY: demo test lint bench tracking fuzz faults soak clean
+.PHONY: demo demo-page test lint docs wheel startup bench tracking fuzz faults soak clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -26,9 +26,29 @@ $(VENV)/.bench-installed: pyproject.toml | $(BIN)/python
 demo: $(VENV)/.demo-installed
 	$(BIN)/robustik demo
 
+# Lint, format, the import contracts (pyproject's [tool.importlinter]) and the types (mypy, strict).
 lint: $(VENV)/.test-installed
-	$(BIN)/ruff check src tests benchmarks fuzz faults
-	$(BIN)/ruff format --check src tests benchmarks fuzz faults
+	$(BIN)/ruff check src tests benchmarks examples tools docs/hooks fuzz faults
+	$(BIN)/ruff format --check src tests benchmarks examples tools docs/hooks fuzz faults
+	$(BIN)/lint-imports
+	$(BIN)/mypy
+
+# The documentation site (mkdocs.yml), warnings as errors, into out/site.
+docs: $(VENV)/.test-installed
+	$(BIN)/mkdocs build --strict --quiet
+
+# The sdist and the wheel; the wheel installed into a fresh venv outside the tree and the CLI run
+# from it (tools/check_wheel.py; a few minutes: the kernels compile from an empty cache).
+wheel: $(VENV)/.test-installed
+	$(BIN)/python tools/check_wheel.py
+
+# The demo's table and verdicts as a docs page (about a minute).
+demo-page: $(VENV)/.demo-installed
+	$(BIN)/robustik demo --no-gif --out out/demo-page --markdown docs/benchmarks/demo.md
+
+# Cold and warm start-up times; writes docs/benchmarks/startup.md (a few minutes).
+startup: $(VENV)/.test-installed
+	$(BIN)/python benchmarks/bench_startup.py --markdown docs/benchmarks/startup.md
 
 # The browser tests drive the system's Chromium (Playwright's own browser download is not used).
 CHROMIUM ?= /usr/bin/chromium
@@ -37,7 +57,7 @@ $(CHROMIUM):
 
 # The suite, then the property tests of the compiled kernels (marked "compiled") with every array
 # access checked: NUMBA_BOUNDSCHECK=1 (those kernels get a cache of their own: robustik._kernel_cache).
-test: lint $(CHROMIUM)
+test: lint docs wheel $(CHROMIUM)
 	$(BIN)/python -m pytest -q -m "not compiled"
 	NUMBA_BOUNDSCHECK=1 $(BIN)/python -m pytest -q -m compiled
 
@@ -67,5 +87,5 @@ soak: $(VENV)/.test-installed
 # The compiled kernels are cached outside the tree (robustik._kernel_cache: ~/.cache/robustik on
 # Linux, ROBUSTIK_CACHE_DIR to move it); this also drops caches an older version left in src/.
 clean:
-	rm -rf $(VENV) build dist .pytest_cache .ruff_cache .fuzz .faults
+	rm -rf $(VENV) build dist out/site .pytest_cache .ruff_cache .mypy_cache .fuzz .faults
 	find src -name '*.nbi' -delete -o -name '*.nbc' -delete

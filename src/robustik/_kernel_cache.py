@@ -44,6 +44,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numba
 
@@ -77,7 +78,7 @@ def sources_digest(package: Path) -> str:
 
 def _settings() -> bytes:
     """The numba settings that change the generated code but not numba's cache key."""
-    cfg = numba.config
+    cfg: Any = numba.config  # its settings are set from the environment at import: untyped
     return repr((cfg.BOUNDSCHECK, cfg.OPT, cfg.DEBUGINFO_DEFAULT)).encode()
 
 
@@ -179,9 +180,10 @@ def caching(path: Path | None = None) -> Iterator[Path | None]:
         yield None
         return
     prune(path)
-    previous = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = str(path)
+    cfg: Any = numba.config
+    previous = cfg.CACHE_DIR
+    cfg.CACHE_DIR = str(path)
     try:
         yield path
     finally:
-        numba.config.CACHE_DIR = previous
+        cfg.CACHE_DIR = previous

@@ -259,14 +259,14 @@ class TeleopClient:
             if msg is None:
                 counters["timeouts"] += 1
                 raise TeleopTimeout(f"no reply to command {seq} within {self.timeout} s")
-            if msg.session == self.session and msg.seq == seq and isinstance(msg, Reply):
+            if isinstance(msg, Reply) and msg.session == self.session and msg.seq == seq:
                 self.last_rtt_ns = time.perf_counter_ns() - sent
                 if msg.rejected:
                     counters["rejected"] += 1
                     raise CommandRejected(msg)
                 counters["answered"] += 1
                 return msg
-            if msg.session == self.session and msg.seq == seq and isinstance(msg, Refused):
+            if isinstance(msg, Refused) and msg.session == self.session and msg.seq == seq:
                 counters["refused"] += 1
                 self.welcome = None
                 if msg.reason == Reason.NO_SESSION:

@@ -20,7 +20,7 @@ import numpy as np
 from robustik.commands.common import add_robot_arguments, robot_from_args
 from robustik.errors import RobustikError
 
-__all__ = ["ANIMATED", "add_parser", "run"]
+__all__ = ["ANIMATED", "add_parser", "markdown_page", "run"]
 
 ANIMATED = ("wrist", "elbow", "unreachable", "limit")
 """Scenarios that get an animated GIF (ours beside Undamped)."""
@@ -54,7 +54,18 @@ def add_parser(sub: Any) -> None:
     demo.add_argument("--seed", type=int, default=0, help="seed of the random master motion (wander)")
     demo.add_argument("--no-gif", action="store_true", help="skip the animations")
     demo.add_argument("--no-replay", action="store_true", help="skip the 3D replays in the report")
+    demo.add_argument(
+        "--markdown", type=Path, help="also write the table and the verdicts as a docs page (Markdown)"
+    )
     demo.set_defaults(func=run)
+
+
+PAPER_METHOD: dict[str, Any] = {"solve": "scaled"}
+"""The schemes are compared in the paper's method: one solve per cycle, scaled to the speed limits
+(with the controller's correction budget, braking and refinement; the sensitivity variants take
+those back)."""
+BOUNDED = "Controller (bounded)"
+"""The label of the controller's default: the bounded solve with its conditioning scheme."""
 
 
 def _schemes(robot: Any, builtin: bool) -> tuple[str, list[Any]]:
@@ -200,7 +211,7 @@ def run(args: argparse.Namespace) -> int:
         f"{len(schemes)} schemes, ours: [bold]{ours}[/bold] -> {out}/"
     )
     ws = Workspace(robot, seed=args.seed, builtin_regions=None if builtin else False)
-    total = len(names) * (2 + len(schemes) + len(variants) + 4) + len(animated) + 1
+    total = len(names) * (3 + len(schemes) + len(variants) + 4) + len(animated) + 1
     slave: Any = None
     physics_note = ""
     physics = []
@@ -222,10 +233,16 @@ def run(args: argparse.Namespace) -> int:
             runs = []
             for scheme in schemes:
                 progress.update(task, description=f"{name}: {type(scheme).__name__}")
-                run_ = run_scenario(robot, scheme, sc)
+                run_ = run_scenario(robot, scheme, sc, **PAPER_METHOD)
                 runs.append(run_)
                 metrics.append(compute_metrics(run_))
                 progress.advance(task)
+            # The controller as it runs by default: the bounded solve with its own scheme.
+            progress.update(task, description=f"{name}: {BOUNDED}")
+            bounded = run_scenario(robot, None, sc, label=BOUNDED)
+            runs.append(bounded)
+            metrics.append(compute_metrics(bounded))
+            progress.advance(task)
             # The same commands into a MuJoCo simulation of the arm (a physics slave): how it tracks.
             progress.update(task, description=f"{name}: physics slave")
             if slave is None and not physics_note:
@@ -234,11 +251,12 @@ def run(args: argparse.Namespace) -> int:
                 from robustik.sim.physics import run_with_physics
 
                 for scheme in schemes:
-                    physics.append(run_with_physics(robot, scheme, sc, slave)[1])
+                    physics.append(run_with_physics(robot, scheme, sc, slave, **PAPER_METHOD)[1])
+                physics.append(run_with_physics(robot, None, sc, slave, label=BOUNDED)[1])
             progress.advance(task)
             for label, scheme, options in variants:
                 progress.update(task, description=f"{name}: {label[:24]}")
-                m = compute_metrics(run_scenario(robot, scheme, sc, **options))
+                m = compute_metrics(run_scenario(robot, scheme, sc, **PAPER_METHOD, **options))
                 variant_metrics.append(dataclasses.replace(m, scheme=label))
                 progress.advance(task)
             fig = ScenarioFigures(sc)
@@ -320,9 +338,58 @@ def run(args: argparse.Namespace) -> int:
     colours = {"holds": "green", "partly": "yellow", "fails": "red", "not run": "dim"}
     for c in claims:
         console.print(f"[{colours[c.verdict]}]{c.verdict:>7}[/] {c.key}: {c.evidence[0]}")
+    if args.markdown is not None:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(markdown_page(robot.name, ours, metrics, claims, table_rows(metrics), meta))
+        console.print(f"wrote {args.markdown}")
     console.print(
         f"wrote {out / 'report.html'}, {out / 'metrics.json'}, {sum(len(f.images) for f in figures)} "
         f"plots and {sum(f.animation is not None for f in figures)} GIFs in "
         f"{time.perf_counter() - start:.1f} s"
     )
     return 0
+
+
+def markdown_page(
+    robot: str,
+    ours: str,
+    metrics: Any,
+    claims: Any,
+    rows: list[tuple[str, ...]],
+    meta: dict[str, Any],
+) -> str:
+    """The demo's figures as a docs page: the date, machine and versions, the table, the verdicts."""
+    import datetime
+    import importlib.metadata
+    import os
+    import platform
+
+    from robustik.commands.bench import cpu_name
+    from robustik.sim.report import TABLE_COLUMNS
+
+    found = [f"Python {platform.python_version()}"]
+    for name in ("robustik", "numpy", "numba", "mujoco"):
+        try:
+            found.append(f"{name} {importlib.metadata.version(name)}")
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    lines = [
+        f"# The demo's figures: {robot}",
+        "",
+        "<!-- Generated by robustik demo --markdown: do not edit by hand. -->",
+        "",
+        f"Measured on {datetime.date.today().isoformat()}, {cpu_name()}, {os.cpu_count()} cores, "
+        f"{platform.system()} {platform.release()}; {', '.join(found)}. Scenarios: {meta['scenarios']}; "
+        f"{meta['rate [Hz]']} Hz; seed {meta['seed']}{'; --quick' if meta['quick'] else ''}. "
+        f"{ours} in bold; errors over the reachable steps.",
+        "",
+        "| " + " | ".join(TABLE_COLUMNS) + " |",
+        "|" + "---|" * len(TABLE_COLUMNS),
+    ]
+    for m, row in zip(metrics, rows, strict=True):
+        cells = [f"**{c}**" if m.scheme == ours else c for c in row]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "## The paper's claims", ""]
+    for c in claims:
+        lines.append(f"- **{c.verdict}**, {c.key}: {' '.join(c.evidence)}")
+    return "\n".join(lines) + "\n"

@@ -43,9 +43,11 @@ __all__ = [
     "PROBE",
     "PROBE_RANGE",
     "PROBE_STEP",
+    "SLOPE_STEP",
     "foresight_work_size",
     "null_direction_into",
     "probe_step",
+    "project_factored",
     "score_into",
 ]
 
@@ -56,6 +58,8 @@ PROBE_STEP = 0.2
 """[rad] The probe's step along the self-motion per cycle (joint-space length)."""
 PROBE_RANGE = 3.0
 """[rad] How far along the self-motion the probe walks on each side."""
+SLOPE_STEP = 0.05
+"""[rad] h: the local slope of the score along the self-motion is taken between q + h n and q - h n."""
 
 # The probe's memory (the state's ``probe`` vector after its n joint values), by slot.
 P_ACTIVE = 0  # 1 while a sweep is under way
@@ -65,7 +69,9 @@ P_SWEEP_SCORE = 3  # the best score of the sweep so far
 P_SWEEP_S = 4  # and where it was
 P_BEST_SCORE = 5  # the best score of the last finished sweep on the + side, then the - side
 P_BEST_S = 7  # and where, signed
-PROBE = 9
+P_NEAR = 9  # the scores at q + h n and q - h n (the local slope along the self-motion)
+P_PHASE = 11  # which of the two is refreshed next
+PROBE = 12
 """Entries of the probe's memory after the joint values."""
 
 _SPEED_FLOOR = 0.05  # s_0, the weighted task speed below which the worst-direction term is held
@@ -98,7 +104,7 @@ def _factor_rows(J: FloatArray, wx: FloatArray, wq: FloatArray, work: FloatArray
 
 
 @nb.njit(cache=True, inline="always")
-def _project(k: int, n: int, work: FloatArray, v: FloatArray, out: FloatArray) -> float:
+def project_factored(k: int, n: int, work: FloatArray, v: FloatArray, out: FloatArray) -> float:
     """``out = v - Gw^T (Gw Gw^T)^-1 Gw v`` with the factor of :func:`_factor_rows`; its norm."""
     Gw = work[: k * n].reshape((k, n))
     C = work[k * n + k * k : k * n + 2 * k * k]
@@ -141,21 +147,21 @@ def null_direction_into(
     """
     k, n = J.shape
     _factor_rows(J, wx, wq, work)
-    norm = _project(k, n, work, previous, out)
+    norm = project_factored(k, n, work, previous, out)
     if not norm > 0.5:  # the previous direction is lost: start from the best unit vector
         best = 0.0
         pick = -1
         for j in range(n):
             for c in range(n):
                 unit[c] = 1.0 if c == j else 0.0
-            m = _project(k, n, work, unit, out)
+            m = project_factored(k, n, work, unit, out)
             if m > best:
                 best, pick = m, j
         if pick < 0 or not best > 1e-6:
             return False
         for c in range(n):
             unit[c] = 1.0 if c == pick else 0.0
-        norm = _project(k, n, work, unit, out)
+        norm = project_factored(k, n, work, unit, out)
     scale = 1.0 / norm
     for j in range(n):
         out[j] *= scale
@@ -220,14 +226,10 @@ def score_into(
         v_eff = min(max_speed[j], math.sqrt(2.0 * max_accel[j] * max(towards, 0.0)))
         if qd != 0.0:
             need = max(need, abs(qd) / v_eff if v_eff > 0.0 else math.inf)
-        # rho_j^2 = Gw_j^T (Gw Gw^T)^-1 Gw_j: the squared norm of row j of the pseudoinverse.
+        # rho_j = |(Gw Gw^T)^-1 Gw_j|: the norm of row j of the pseudoinverse Gw^T (Gw Gw^T)^-1.
         for i in range(k):
             col[i] = Gw[i, j]
-        for i in range(k):
-            s = col[i]
-            for p in range(i):
-                s -= C[i * k + p] * col[p]
-            col[i] = s / C[i * k + i]
+        substitute(C, k, col)
         rho2 = 0.0
         for i in range(k):
             rho2 += col[i] * col[i]
@@ -236,7 +238,7 @@ def score_into(
         if d < weights[2]:
             b = 1.0 - max(d, 0.0) / weights[2]
             barrier += b * b
-    return need + weights[0] * worst + weights[1] * barrier
+    return float(need + weights[0] * worst + weights[1] * barrier)
 
 
 @nb.njit(cache=True)
@@ -276,7 +278,8 @@ def probe_step(
         upper: (n,) upper limits.
         max_speed: (n,) speed limits.
         max_accel: (n,) acceleration limits.
-        weights: (3,) the score's weights (:func:`score_into`).
+        weights: (4,) the score's weights (:func:`score_into`), then mu, the cost per radian of a
+            point's distance along the self-motion.
         ones: (n,) ones.
         T: (4, 4) scratch.
         J: (6, n) scratch.
@@ -305,7 +308,9 @@ def probe_step(
     elif not null_direction_into(J, wx, ones, dirp, dirp, unit, work):
         done = True
     else:
+        # The score, plus a cost of the distance: a far point must be better by more to be chosen.
         s = score_into(qp, J, velocity, wx, lower, upper, max_speed, max_accel, weights, ones, work, True)
+        s += weights[3] * mem[P_S]
         if mem[P_S] > 0.0 and s < mem[P_SWEEP_SCORE]:
             mem[P_SWEEP_SCORE] = s
             mem[P_SWEEP_S] = mem[P_S]

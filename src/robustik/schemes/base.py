@@ -48,7 +48,7 @@ from robustik.schemes.kernel import (
 )
 from robustik.spatial import FloatArray
 
-__all__ = ["Scheme", "default_task_weights"]
+__all__ = ["CONDITIONING_RATIO", "Scheme", "default_task_weights"]
 
 _F64 = np.dtype(np.float64)
 
@@ -130,6 +130,15 @@ class Scheme(Protocol):
             overwritten by the next update).
         """
         ...
+
+
+CONDITIONING_RATIO = 0.005
+"""The damping of the controller's default schemes starts where the weighted Jacobian's smallest
+singular value falls below this fraction of the robot's typical largest one: a condition number
+above 200. Below it the undamped step amplifies a task step by more than 1 / sigma_0 along the lost
+direction; the damping ``sigma_0^2`` at the singularity keeps that gain below ``1 / (2 sigma_0)``
+everywhere. Tuned on the tuning set of the tracking evaluation (``benchmarks/arms.py``; the figures
+are in ``docs/method.md``)."""
 
 
 def default_task_weights(robot: Robot) -> FloatArray:
@@ -266,7 +275,7 @@ class SchemeBase:
         ):
             parts.append(floats[o : o + size].reshape(shape))
             o += size
-        views = SchemeViews(floats[:PARAMS], *parts, floats[o : o + work])
+        views = SchemeViews(floats[:PARAMS], parts[0], parts[1], parts[2], parts[3], floats[o : o + work])
         views.joint_state[:] = 1.0
         views.joint_state[LIMIT_DAMPING] = 0.0
         self._set("_ints", ints)
@@ -550,7 +559,7 @@ class RampedScheme(SchemeBase):
         rs[:, SINGULAR_RAMP] = 1.0
         rs[:, PREVIOUS] = np.nan
         rs[:, WEIGHTS:] = 1.0
-        views.params[[P_DAMPING, P_CONDITIONING]] = 0.0
+        views.params[[P_DAMPING, P_CONDITIONING, P_MEMORY]] = 0.0
 
     @property
     def distances(self) -> FloatArray:
