@@ -473,7 +473,9 @@ def test_watchdog_holds_and_resumes_without_a_jump():
     max_step = ctrl.max_speed * ctrl.dt
     # 50 ms: long enough that a loaded machine's scheduling hiccup between paced commands does not
     # trip it, short against the 250 ms of silence below.
-    with running(controller=ctrl, watchdog=0.05) as server:
+    # A generous max age: under load a paced command can sit in the socket for 50 ms (seen in make
+    # test with a load average of 6), and this test is about the watchdog, not the age check.
+    with running(controller=ctrl, watchdog=0.05, max_age=1.0) as server:
         with TeleopClient(*server.address, timeout=0.5) as client:
             client.hello()
             assert server.holding  # nothing commanded yet
