@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 
-.PHONY: demo demo-page test lint docs wheel startup bench tracking clean
+.PHONY: demo demo-page test lint docs wheel startup bench tracking fuzz faults soak clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -28,8 +28,8 @@ demo: $(VENV)/.demo-installed
 
 # Lint, format, the import contracts (pyproject's [tool.importlinter]) and the types (mypy, strict).
 lint: $(VENV)/.test-installed
-	$(BIN)/ruff check src tests benchmarks examples tools docs/hooks
-	$(BIN)/ruff format --check src tests benchmarks examples tools docs/hooks
+	$(BIN)/ruff check src tests benchmarks examples tools docs/hooks fuzz faults
+	$(BIN)/ruff format --check src tests benchmarks examples tools docs/hooks fuzz faults
 	$(BIN)/lint-imports
 	$(BIN)/mypy
 
@@ -55,8 +55,21 @@ CHROMIUM ?= /usr/bin/chromium
 $(CHROMIUM):
 	apt-get update && apt-get install -y chromium
 
+# The suite, then the property tests of the compiled kernels (marked "compiled") with every array
+# access checked: NUMBA_BOUNDSCHECK=1 (those kernels get a cache of their own: robustik._kernel_cache).
 test: lint docs wheel $(CHROMIUM)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not compiled"
+	NUMBA_BOUNDSCHECK=1 $(BIN)/python -m pytest -q -m compiled
+
+# Each fuzz target for FUZZ_SECONDS (make test runs them for a few seconds); corpora and findings in
+# .fuzz/ (see fuzz/run.py).
+FUZZ_SECONDS ?= 600
+fuzz: $(VENV)/.test-installed
+	$(BIN)/python fuzz/run.py --seconds $(FUZZ_SECONDS)
+
+# Planted faults, each in a scratch copy (.faults/), and the tests that must catch them.
+faults: $(VENV)/.test-installed
+	$(BIN)/python faults/plant.py
 
 bench: $(VENV)/.test-installed
 	$(BIN)/python benchmarks/bench_kinematics.py
@@ -66,8 +79,13 @@ tracking: $(VENV)/.bench-installed
 	$(BIN)/python benchmarks/bench_tracking.py --peers pink,pink-noposture,mink \
 		--markdown docs/tracking.md --json out/tracking.json
 
-# Also drops the compiled-kernel caches (importing robustik drops them by itself when a module with
-# kernels has changed, since numba keys a cache on its own source file only: robustik._kernel_cache).
+# The teleoperation server for 10 minutes at 1 kHz with hostile packets and client restarts; writes
+# docs/soak.md (memory, latency, counters) and fails if a check fails.
+soak: $(VENV)/.test-installed
+	$(BIN)/python benchmarks/soak_server.py --minutes 10 --markdown docs/soak.md
+
+# The compiled kernels are cached outside the tree (robustik._kernel_cache: ~/.cache/robustik on
+# Linux, ROBUSTIK_CACHE_DIR to move it); this also drops caches an older version left in src/.
 clean:
-	rm -rf $(VENV) build dist out/site .pytest_cache .ruff_cache .mypy_cache
+	rm -rf $(VENV) build dist out/site .pytest_cache .ruff_cache .mypy_cache .fuzz .faults
 	find src -name '*.nbi' -delete -o -name '*.nbc' -delete

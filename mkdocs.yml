@@ -22,6 +22,7 @@ nav:
   - Position IK: ik.md
   - The server protocol: protocol.md
   - Robots and models: robots.md
+  - Reliability: reliability.md
   - Examples: examples.md
   - The demo's report: demo.md
   - Benchmarks:
@@ -31,6 +32,7 @@ nav:
       - Tracking against pink and mink: tracking.md
       - Tracking, position and tool axis: tracking-axis.md
       - Tracking, position alone: tracking-position.md
+      - The server's soak: soak.md
       - The demo's figures: benchmarks/demo.md
       - Recorded figures: benchmarks/recorded.md
   - API reference:
