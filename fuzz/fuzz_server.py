@@ -6,10 +6,12 @@ first (even sender byte) or the second of two sockets to a fresh :class:`~robust
 Promises checked:
 
 - the server never raises, and its counters add up (each datagram counted once);
-- the joint command stays finite and within the limits, and each executed step within the joint
-  speed limits;
+- the joint command stays finite and within the limits (a sync's measured q may be up to the
+  server's tolerance outside them: the step after it does not leave them further), and each step
+  (executed, or the watchdog hold's) within the joint speed limits;
 - a rejected command's reply carries a joint command that stood (the arm did not move for it);
-- the server executes no more steps than the datagrams that are valid commands with valid poses.
+- the server executes no more commands than the datagrams that are valid commands of any kind
+  (version 1 or 2) with valid payloads.
 """
 
 from __future__ import annotations
@@ -55,16 +57,25 @@ def _valid_command(payload: bytes, max_position: float) -> bool:
         msg = protocol.decode(payload)
     except protocol.ProtocolError:
         return False
-    return isinstance(msg, protocol.Command) and protocol.pose_reason(*msg.pose, max_position) == 0
+    if isinstance(msg, (protocol.Command, protocol.MaskedCommand)):
+        ok = protocol.pose_reason(*msg.pose, max_position) == 0
+        return ok and (not isinstance(msg, protocol.MaskedCommand) or protocol.mask_reason(*msg.mask) == 0)
+    if isinstance(msg, protocol.Twist):
+        return all(np.isfinite(msg.twist)) and msg.frame < len(protocol.FRAMES)
+    if isinstance(msg, protocol.Sync):
+        return msg.q.size == ROBOT.n and bool(np.all(np.isfinite(msg.q)))
+    return isinstance(msg, protocol.Hold)
 
 
 def check(data: bytes) -> None:
     """Serve the datagrams of ``data`` and check the promises (see the module docstring)."""
     packets = datagrams(data)
-    executed = [Q0]  # the joint command, and each executed step's
+    executed = [Q0]  # the joint command, and each executed step's (and each sync's, each hold step's)
+    kinds = [0]  # their flags
 
     def on_step(q: np.ndarray, flags: int) -> None:
         executed.append(q.copy())
+        kinds.append(flags)
 
     server = TeleopServer(CONTROLLER, "127.0.0.1", 0, q0=Q0, on_step=on_step)
     try:
@@ -87,14 +98,28 @@ def check(data: bytes) -> None:
         counters = server.counters
     finally:
         server.close()
-    events = {"received", "watchdog_holds", "sessions_expired", "sequence_gaps", "socket_errors"}
+    events = {
+        "received",
+        "watchdog_holds",
+        "hold_steps",
+        "sessions_expired",
+        "sequence_gaps",
+        "socket_errors",
+    }
     assert counters["received"] == sum(v for k, v in counters.items() if k not in events), counters
-    q = CONTROLLER.q
-    assert np.all(np.isfinite(q)) and ROBOT.within_limits(q), q
+    tol = server.sync_tolerance
+    for q in executed:
+        assert np.all(np.isfinite(q)) and np.all(q >= ROBOT.lower - tol) and np.all(q <= ROBOT.upper + tol), q
     valid = sum(1 for _, p in packets if _valid_command(p, server.max_position))
-    assert counters["accepted"] == len(executed) - 1 <= valid, (counters, valid)
-    steps = np.abs(np.diff(np.array(executed), axis=0))
+    brakes = sum(1 for f in kinds if f & protocol.Status.HELD and f & protocol.Status.WATCHDOG_HOLD)
+    assert brakes == counters["hold_steps"]
+    assert counters["accepted"] == len(executed) - 1 - brakes <= valid, (counters, valid)
+    synced = np.array([bool(f & protocol.Status.SYNCED) for f in kinds[1:]])
+    steps = np.abs(np.diff(np.array(executed), axis=0))[~synced]
     assert np.all(steps <= MAX_STEP), steps
+    for before, after, flags in zip(executed[:-1], executed[1:], kinds[1:], strict=True):
+        if not flags & protocol.Status.SYNCED and ROBOT.within_limits(before):
+            assert ROBOT.within_limits(after), (before, after)
     # Each sender's replies, in order: the executed ones are the steps above, in that order, and a
     # rejection carries the joint command that stood (one of them).
     stood = {q.tobytes() for q in executed}

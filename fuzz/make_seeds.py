@@ -121,6 +121,17 @@ def _packets() -> tuple[dict[str, bytes], dict[str, bytes]]:
         "reply": p.Reply(7, 1, t, p.Status.SINGULAR, p.Reason.OK, 40_000, 1, 0.01, 0.8, q0).encode(),
         "prefix": p.PREFIX.pack(p.MAGIC, p.VERSION, 1, 0),
         "empty": b"",
+        # Version 2: each new kind, valid and hostile.
+        "v2-hello": p.Hello(7, t, 2).encode(),
+        "v2-command": p.Command(7, 1, t, pose(0.0), 2).encode(),  # type: ignore[arg-type]
+        "v2-masked": p.MaskedCommand(7, 2, t, pose(0.0), (1.0, 1.0, 1.0, 0.0, 0.0, 1.0)).encode(),  # type: ignore[arg-type]
+        "v2-masked-zero": p.MaskedCommand(7, 2, t, pose(0.0), (0.0,) * 6).encode(),  # type: ignore[arg-type]
+        "v2-twist": p.Twist(7, 3, t, (0.01, 0.0, 0.0, 0.0, 0.0, 0.1), 0).encode(),
+        "v2-twist-frame": p.Twist(7, 3, t, (0.01, 0.0, 0.0, 0.0, 0.0, 0.1), 7).encode(),
+        "v2-sync": p.Sync(7, 4, t, q0).encode(),
+        "v2-sync-nan": p.Sync(7, 4, t, np.full(robot.n, math.nan)).encode(),
+        "v2-hold": p.Hold(7, 5, t).encode(),
+        "v2-reply": p.Reply(7, 1, t, p.Status.HELD, p.Reason.OK, 40_000, 1, 0.01, 0.8, q0, 2, q0).encode(),
     }
     intruder = p.Command(9, 1, t, pose(0.0)).encode()  # type: ignore[arg-type]
     server = {
@@ -145,6 +156,24 @@ def _packets() -> tuple[dict[str, bytes], dict[str, bytes]]:
         + _frame(0, hello)
         + _frame(0, b"\xff" * 300),
         "no-session": _frame(0, cmds[0]) + _frame(1, p.Bye(7, t).encode()),
+        "v2-kinds": _frame(0, p.Hello(7, t, 2).encode())
+        + b"".join(
+            _frame(0, d)
+            for d in (
+                p.MaskedCommand(7, 1, t, pose(0.01), (1.0, 1.0, 1.0, 0.0, 0.0, 0.0)).encode(),  # type: ignore[arg-type]
+                p.Twist(7, 2, t + 10**6, (0.05, 0.0, 0.0, 0.0, 0.0, 0.2), 1).encode(),
+                p.Twist(7, 3, t + 2 * 10**6, (0.0, 0.05, 0.0, 0.1, 0.0, 0.0), 2).encode(),
+                p.Sync(7, 4, t + 3 * 10**6, q0 + 0.01).encode(),
+                p.Hold(7, 5, t + 4 * 10**6).encode(),
+                packet["v2-masked-zero"][:16]
+                + struct.pack("<QQ", 6, t + 5 * 10**6)
+                + packet["v2-masked-zero"][32:],
+                p.Sync(7, 7, t + 6 * 10**6, q0 + 1.0).encode(),
+                packet["v2-twist-frame"][:16]
+                + struct.pack("<QQ", 8, t + 7 * 10**6)
+                + packet["v2-twist-frame"][32:],
+            )
+        ),
     }
     return packet, server
 

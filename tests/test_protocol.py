@@ -139,7 +139,7 @@ HEADER_CASES = [
     (Command(7, 1, 1, POSE).encode() + b"\x00", Reason.BAD_SIZE),
     (Hello(7, 1).encode()[:23], Reason.BAD_SIZE),
     (_bad_header(magic=ord("X")), Reason.BAD_MAGIC),
-    (_bad_header(version=2), Reason.BAD_VERSION),
+    (_bad_header(version=3), Reason.BAD_VERSION),
     (_bad_header(version=0), Reason.BAD_VERSION),
     (_bad_header(kind=0x7F), Reason.BAD_TYPE),
     (_bad_header(reserved=1), Reason.BAD_HEADER),

@@ -134,7 +134,14 @@ def _wait_for(predicate: object, timeout: float = 2.0) -> bool:
 
 
 def _assert_counters_add_up(counters: dict[str, int]) -> None:
-    events = {"watchdog_holds", "sessions_expired", "sequence_gaps", "socket_errors", "received"}
+    events = {
+        "watchdog_holds",
+        "hold_steps",
+        "sessions_expired",
+        "sequence_gaps",
+        "socket_errors",
+        "received",
+    }
     assert counters["received"] == sum(v for k, v in counters.items() if k not in events)
 
 
@@ -159,7 +166,7 @@ def _malformed(
         good[int(rng.integers(0, 4))] ^= 0xFF
         return bytes(good), "bad_magic"
     if kind == 3:
-        good[4] = int(rng.choice([0, 2, 3, 255]))
+        good[4] = int(rng.choice([0, 3, 4, 255]))  # version 2 is served (tests/test_server_v2.py)
         return bytes(good), "bad_version"
     if kind == 4:
         good[5] = int(rng.choice([0, 4, 0x7F, 0x81, 0x82, 0x83, 0xFF]))
@@ -484,7 +491,11 @@ def test_watchdog_holds_and_resumes_without_a_jump():
             time.sleep(0.25)  # the master goes silent for 250 ms
             status = server.status()
             assert status.holding and status.counters["watchdog_holds"] == 1
-            np.testing.assert_array_equal(status.q, replies[-1].q)  # held where it was
+            # Held where it came to rest: within the acceleration limits from where it was (the
+            # deceleration itself: tests/test_server_v2.py).
+            speed = np.abs(replies[-1].q - replies[-2].q)  # the last step
+            braking = speed * (speed / (ctrl.max_acceleration * ctrl.dt**2) + 2.0)
+            assert np.all(np.abs(status.q - replies[-1].q) <= braking * (1 + 1e-9))
             # Meanwhile the master moved on: the next command is 5 cm and 0.15 rad away.
             far = _moved(T0, 0.2)
             far[:3, 3] += (-0.05, 0.0, 0.0)
@@ -492,7 +503,7 @@ def test_watchdog_holds_and_resumes_without_a_jump():
             resumed, _ = _paced(client, np.stack([far] * 500), 1000.0)
         counters = server.counters
     assert resumed[0].holding and not any(r.holding for r in resumed[1:])
-    q = np.stack([replies[-1].q] + [r.q for r in resumed])
+    q = np.stack([status.q] + [r.q for r in resumed])
     steps = np.abs(np.diff(q, axis=0))
     assert np.all(steps <= max_step * (1 + 1e-12))  # no jump at the resumption, nor after it
     assert resumed[0].flags & Status.TASK_BOUNDED  # the far command is approached in bounded steps
@@ -686,11 +697,17 @@ def test_serve_stops_after_its_duration_and_packet_count():
 
 
 def test_every_reason_is_exercised_by_these_tests():
-    source = Path(__file__).read_text() + (Path(__file__).parent / "test_protocol.py").read_text()
+    here = Path(__file__).parent
+    source = "".join(
+        (here / name).read_text() for name in ("test_server.py", "test_protocol.py", "test_server_v2.py")
+    )
     for reason in Reason:
         if reason != Reason.OK:
             assert reason.name.lower() in source or f"Reason.{reason.name}" in source, reason
-    assert {m.name for m in MessageType} == {"HELLO", "COMMAND", "BYE", "WELCOME", "REPLY", "REFUSED"}
+    assert {m.name for m in MessageType} == {
+        *("HELLO", "COMMAND", "BYE", "WELCOME", "REPLY", "REFUSED"),
+        *("MASKED", "TWIST", "SYNC", "HOLD"),  # version 2
+    }
 
 
 def test_benchmark_script_runs():

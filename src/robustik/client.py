@@ -7,12 +7,20 @@
     with TeleopClient("127.0.0.1", 9870) as client:
         welcome = client.hello()          # the arm's current pose: start the master there
         reply = client.send(T)            # T: (4, 4) target pose, or (x, y, z, qx, qy, qz, qw)
-        reply.q, reply.flags, reply.distance
+        reply.q, reply.flags, reply.distance, reply.velocity
+        client.send(T, mask=(1, 1, 1, 0, 0, 0))          # position only, this command
+        client.send_twist([0.05, 0, 0, 0, 0, 0], "tool")  # 5 cm/s along the tool's x, one period
+        client.sync(q_measured)                           # the arm's measured joints
+        client.hold()                                     # one decelerating cycle
 
 One command is in flight at a time: :meth:`TeleopClient.send` waits for its reply (up to
 ``timeout``) and discards replies to older commands. Errors are typed (:class:`TeleopError` and its
 subclasses). :attr:`TeleopClient.counters` counts what became of every command sent, so that a
 loss is never silent: together with the server's counters it says where each one went.
+
+The client speaks version 2 of the protocol by default (every command kind, the joint velocity in
+the reply); ``TeleopClient(..., version=1)`` talks to a server that only knows version 1 (poses
+only: the other kinds raise :class:`TeleopError`).
 """
 
 from __future__ import annotations
@@ -28,19 +36,26 @@ import numpy.typing as npt
 from robustik.errors import InvalidInput, RobustikError
 from robustik.protocol import (
     COMMAND,
+    FRAMES,
+    LATEST_VERSION,
     MAGIC,
-    VERSION,
+    VERSIONS,
     Bye,
     Hello,
+    Hold,
+    MaskedCommand,
     MessageType,
     Pose,
     ProtocolError,
     Reason,
     Refused,
     Reply,
+    Sync,
+    Twist,
     Welcome,
     check_pose_or_raise,
     decode,
+    mask_reason,
     matrix_to_pose,
 )
 
@@ -106,9 +121,11 @@ class TeleopClient:
         port: The server's port.
         timeout: How long :meth:`send` and :meth:`hello` wait for an answer [s].
         session: The session id (random when ``None``), != 0.
+        version: The protocol version spoken (:data:`~robustik.protocol.VERSIONS`); 1 for a
+            server that knows only version 1.
 
     Raises:
-        InvalidInput: timeout not finite and > 0, or session out of range.
+        InvalidInput: timeout not finite and > 0, session out of range, or an unknown version.
     """
 
     def __init__(
@@ -118,9 +135,13 @@ class TeleopClient:
         *,
         timeout: float = 0.1,  # [s]
         session: int | None = None,
+        version: int = LATEST_VERSION,
     ) -> None:
         if not (math.isfinite(timeout) and timeout > 0):
             raise InvalidInput(f"timeout must be finite and > 0, got {timeout}")
+        if version not in VERSIONS:
+            raise InvalidInput(f"version must be one of {VERSIONS}, got {version!r}")
+        self.version = int(version)
         self.session = (secrets.randbits(32) or 1) if session is None else int(session)
         if not 0 < self.session < 2**32:
             raise InvalidInput(f"session must be in [1, 2**32), got {session}")
@@ -175,7 +196,7 @@ class TeleopClient:
         self.drain()
         if self.welcome is not None:
             try:
-                self._sock.send(Bye(self.session, time.perf_counter_ns()).encode())
+                self._sock.send(Bye(self.session, time.perf_counter_ns(), self.version).encode())
             except OSError:
                 pass
             self.welcome = None
@@ -197,7 +218,7 @@ class TeleopClient:
             SessionRefused: another sender holds the session.
             TeleopTimeout: no answer.
         """
-        packet = Hello(self.session, time.perf_counter_ns()).encode()
+        packet = Hello(self.session, time.perf_counter_ns(), self.version).encode()
         for _ in range(max(1, retries)):
             self._sock_send(packet)
             deadline = time.perf_counter() + self.timeout
@@ -205,7 +226,7 @@ class TeleopClient:
                 msg = self._receive(deadline)
                 if msg is None:
                     break
-                if isinstance(msg, Welcome) and msg.session == self.session:
+                if isinstance(msg, Welcome) and msg.session == self.session and msg.version == self.version:
                     self.welcome = msg
                     self.seq = 0
                     return msg
@@ -216,12 +237,16 @@ class TeleopClient:
                 self._count_stray(msg)
         raise TeleopTimeout(f"no welcome from the server within {retries} x {self.timeout} s")
 
-    def send(self, pose: npt.ArrayLike, *, timestamp_ns: int | None = None) -> Reply:
+    def send(
+        self, pose: npt.ArrayLike, *, mask: npt.ArrayLike | None = None, timestamp_ns: int | None = None
+    ) -> Reply:
         """Send one command and wait for its reply.
 
         Args:
             pose: A (4, 4) rigid transform, or the 7 numbers (x, y, z, qx, qy, qz, qw), in the
                 robot's base frame [m].
+            mask: (6,) the task's row weights for this command (position rows first; finite, >= 0,
+                one > 0), sent as a MASKED command (version 2); default the server's mask.
             timestamp_ns: The sampling time of the pose on the sender's clock [ns]; default now
                 (``time.perf_counter_ns``).
 
@@ -229,27 +254,122 @@ class TeleopClient:
             The executed command's reply.
 
         Raises:
-            InvalidInput: the pose is not finite, not a rigid transform or not a unit quaternion
-                (nothing is sent).
+            InvalidInput: the pose is not finite, not a rigid transform or not a unit quaternion,
+                or a bad mask (nothing is sent).
+            TeleopError: a mask in version 1.
             CommandRejected: the server answered without executing it.
             SessionLost: the server does not know the session (call :meth:`hello`).
             SessionRefused: another sender holds the session.
             TeleopTimeout: no reply within the timeout.
         """
+        fields = _pose_fields(pose)
+        weights = None if mask is None else _mask_fields(mask)
+        if weights is not None:
+            self._require_version(2, "a masked command")
         if self.welcome is None:
             self.hello()
-        fields = _pose_fields(pose)
-        self.seq += 1
-        seq = self.seq
+        seq = self.seq + 1
         ts = time.perf_counter_ns() if timestamp_ns is None else int(timestamp_ns)
-        COMMAND.pack_into(
-            self._tx, 0, MAGIC, VERSION, MessageType.COMMAND, 0, self.session, 0, seq, ts, *fields
-        )
+        if weights is None:
+            COMMAND.pack_into(
+                self._tx, 0, MAGIC, self.version, MessageType.COMMAND, 0, self.session, 0, seq, ts, *fields
+            )
+            return self._exchange(self._tx, seq)
+        return self._exchange(MaskedCommand(self.session, seq, ts, fields, weights).encode(), seq)
+
+    def send_twist(
+        self,
+        twist: npt.ArrayLike,
+        frame: str = "tool",
+        *,
+        timestamp_ns: int | None = None,
+    ) -> Reply:
+        """Send a twist (version 2): the commanded pose moves by it over one control period.
+
+        Args:
+            twist: (6,) ``[v; w]`` [m/s; rad/s].
+            frame: ``"tool"``, ``"base"`` or ``"aligned"`` (see
+                :meth:`robustik.controller.Controller.step_twist`).
+            timestamp_ns: As :meth:`send`.
+
+        Returns:
+            The executed command's reply.
+
+        Raises:
+            InvalidInput: not six finite numbers, or an unknown frame (nothing is sent).
+            TeleopError: in version 1. And the errors of :meth:`send`.
+        """
+        try:
+            xi = np.asarray(twist, dtype=float).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput(f"a twist is 6 numbers: {exc}") from None
+        if xi.shape != (6,) or not np.all(np.isfinite(xi)):
+            raise InvalidInput(f"a twist is 6 finite numbers, got {twist!r}")
+        if frame not in FRAMES:
+            raise InvalidInput(f"frame must be one of {FRAMES}, got {frame!r}")
+        self._require_version(2, "a twist")
+        if self.welcome is None:
+            self.hello()
+        seq = self.seq + 1
+        ts = time.perf_counter_ns() if timestamp_ns is None else int(timestamp_ns)
+        values: tuple[float, float, float, float, float, float] = tuple(xi.tolist())
+        return self._exchange(Twist(self.session, seq, ts, values, FRAMES.index(frame)).encode(), seq)
+
+    def sync(self, q_measured: npt.ArrayLike, *, timestamp_ns: int | None = None) -> Reply:
+        """Re-seed the server's controller from the arm's measured joints (version 2).
+
+        Args:
+            q_measured: (n,) the measured joints [rad or m]; the server accepts them up to its
+                ``sync_tolerance`` outside the limits.
+            timestamp_ns: When they were measured, on the sender's clock [ns]; default now.
+
+        Returns:
+            The reply: ``q`` is the measured q, the new joint command.
+
+        Raises:
+            InvalidInput: not n finite numbers (nothing is sent).
+            TeleopError: in version 1. And the errors of :meth:`send`.
+        """
+        self._require_version(2, "a sync")
+        if self.welcome is None:
+            self.hello()
+        assert self.welcome is not None
+        n = int(self.welcome.q.shape[0])
+        try:
+            q = np.asarray(q_measured, dtype=float).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput(f"q_measured is {n} numbers: {exc}") from None
+        if q.shape != (n,) or not np.all(np.isfinite(q)):
+            raise InvalidInput(f"q_measured is {n} finite numbers, got {q_measured!r}")
+        seq = self.seq + 1
+        ts = time.perf_counter_ns() if timestamp_ns is None else int(timestamp_ns)
+        return self._exchange(Sync(self.session, seq, ts, q).encode(), seq)
+
+    def hold(self, *, timestamp_ns: int | None = None) -> Reply:
+        """One control cycle that decelerates the arm within its acceleration limits (version 2).
+
+        Raises:
+            TeleopError: in version 1. And the errors of :meth:`send`.
+        """
+        self._require_version(2, "a hold")
+        if self.welcome is None:
+            self.hello()
+        seq = self.seq + 1
+        ts = time.perf_counter_ns() if timestamp_ns is None else int(timestamp_ns)
+        return self._exchange(Hold(self.session, seq, ts).encode(), seq)
+
+    def _require_version(self, version: int, what: str) -> None:
+        if self.version < version:
+            raise TeleopError(f"{what} needs protocol version {version}; this client speaks {self.version}")
+
+    def _exchange(self, packet: bytes | bytearray, seq: int) -> Reply:
+        """Send command ``seq`` and wait for its reply (see :meth:`send`)."""
+        self.seq = seq
         counters = self.counters
         counters["sent"] += 1
         sent = time.perf_counter_ns()
         try:
-            self._sock_send(self._tx)
+            self._sock_send(packet)
         except TeleopTimeout:
             counters["send_errors"] += 1
             raise
@@ -320,4 +440,15 @@ def _pose_fields(pose: npt.ArrayLike) -> Pose:
         )
     fields: Pose = tuple(float(v) for v in arr)  # type: ignore[assignment]
     check_pose_or_raise(fields)
+    return fields
+
+
+def _mask_fields(mask: npt.ArrayLike) -> tuple[float, float, float, float, float, float]:
+    try:
+        arr = np.asarray(mask, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"a task mask is 6 numbers: {exc}") from None
+    if arr.shape != (6,) or mask_reason(*arr.tolist()) != Reason.OK:
+        raise InvalidInput(f"a task mask is 6 finite weights >= 0, one of them > 0, got {mask!r}")
+    fields: tuple[float, float, float, float, float, float] = tuple(arr.tolist())
     return fields

@@ -22,10 +22,16 @@ and the reasons are documented in docs/protocol.md):
 * **Rate.** Each executed command is one control step of ``dt = 1 / rate_hz``, so commands beyond
   the rate would move the arm faster than its speed limits: a token bucket (``rate_hz`` per second,
   a burst of 10 ms worth, at least 2) rejects the excess as ``RATE_LIMITED``.
-* **Watchdog.** When no valid command has arrived for ``watchdog`` seconds the server holds the
-  last command (the arm stays where it is) and sets ``Status.WATCHDOG_HOLD`` in its replies until
-  the next executed command, which resumes from the held q through the controller's bounded task
-  step and speed limits (no jump).
+* **Watchdog.** When no valid command has arrived for ``watchdog`` seconds the server holds: it
+  brings the arm to rest within the acceleration limits by the controller's
+  :meth:`~robustik.controller.Controller.hold`, one cycle per control period (each handed to
+  ``on_step``), and sets ``Status.WATCHDOG_HOLD`` in its replies until the next executed command,
+  which resumes from where the arm stopped through the controller's bounded task step and speed
+  limits (no jump). A session that ends (bye or timeout) brings the arm to rest the same way.
+* **Versions.** Each packet is answered in its own version (docs/protocol.md): version 1 as it
+  always was; version 2 adds the command kinds MASKED, TWIST, SYNC and HOLD, checked as strictly
+  (a bad mask, frame, twist or measured q never reaches the controller), and the joint velocity
+  command in the reply.
 
 Every datagram is counted once: ``received = accepted + hello + bye + the rejections by reason``
 (:attr:`TeleopServer.counters`).
@@ -45,9 +51,13 @@ import numpy as np
 import numpy.typing as npt
 
 from robustik.controller import LIMIT_CLAMPED, SPEED_LIMITED, TASK_BOUNDED, Controller
+from robustik.controller.core import SYNC_TOLERANCE
 from robustik.errors import InvalidInput, InvalidParameter
 from robustik.protocol import (
+    FRAMES,
+    LATEST_VERSION,
     NO_REGION,
+    CommandInputs,
     MessageType,
     Reason,
     ReplyWriter,
@@ -56,6 +66,7 @@ from robustik.protocol import (
     command_header,
     matrix_to_pose,
     parse_datagram,
+    parse_datagram_v2,
     refused_datagram,
 )
 from robustik.schemes import NakamuraHanafusa, Paper, Scheme, SingularValues
@@ -72,6 +83,13 @@ _BATCH = 64  # the most datagrams read in one go (those that queued up while the
 
 _COMMAND = int(MessageType.COMMAND)
 _HELLO = int(MessageType.HELLO)
+_BYE = int(MessageType.BYE)
+_MASKED = int(MessageType.MASKED)
+_TWIST = int(MessageType.TWIST)
+_SYNC = int(MessageType.SYNC)
+_HOLD_KIND = int(MessageType.HOLD)
+_HELD = int(Status.HELD)
+_SYNCED = int(Status.SYNCED)
 _FIRST_REFUSED = int(Reason.NO_SESSION)  # header reasons are below this
 _REJECTED = int(Status.REJECTED)
 _HOLD = int(Status.WATCHDOG_HOLD)
@@ -135,8 +153,12 @@ class TeleopServer:
         max_position: Reject positions farther than this from the base origin [m]; default
             ``max(10 * reach, 1)``.
         on_step: Called as ``on_step(q, flags)`` after each executed step, before the reply (e.g.
-            to forward q to a drive); q is the reply's buffer, copy it to keep it. An exception
-            from it stops the server: :meth:`serve_forever` raises it.
+            to forward q to a drive), and for each step of a watchdog hold (``flags`` with
+            ``Status.WATCHDOG_HOLD | Status.HELD``) and each sync (``Status.SYNCED``: q is the
+            measured q); q is the reply's buffer, copy it to keep it. An exception from it stops
+            the server: :meth:`serve_forever` raises it.
+        sync_tolerance: How far outside the joint limits a SYNC's measured joints may be
+            (:meth:`~robustik.controller.Controller.sync`) [rad or m], >= 0.
 
     Raises:
         InvalidParameter: a timing parameter out of its domain.
@@ -156,6 +178,7 @@ class TeleopServer:
         max_age: float = 0.05,  # [s]
         max_position: float | None = None,  # [m]
         on_step: Callable[[FloatArray, int], None] | None = None,
+        sync_tolerance: float = SYNC_TOLERANCE,  # [rad or m]
     ) -> None:
         if not (math.isfinite(watchdog) and watchdog > 0):
             raise InvalidParameter(f"watchdog must be finite and > 0, got {watchdog}")
@@ -163,6 +186,8 @@ class TeleopServer:
             raise InvalidParameter(f"session_timeout must be finite and >= watchdog, got {session_timeout}")
         if not (math.isfinite(max_age) and max_age >= 0):
             raise InvalidParameter(f"max_age must be finite and >= 0, got {max_age}")
+        if not (math.isfinite(sync_tolerance) and sync_tolerance >= 0):
+            raise InvalidParameter(f"sync_tolerance must be finite and >= 0, got {sync_tolerance}")
         robot = controller.robot
         if max_position is None:
             max_position = max(10.0 * robot.reach, 1.0)
@@ -180,6 +205,10 @@ class TeleopServer:
         self.max_age = float(max_age)
         self.max_position = float(max_position)
         self._on_step = on_step
+        self.sync_tolerance = float(sync_tolerance)
+        self._sync_lower = robot.lower - self.sync_tolerance
+        self._sync_upper = robot.upper + self.sync_tolerance
+        self._period_ns = round(1e9 / controller.rate_hz)
         self._watchdog_ns = int(self.watchdog * 1e9)
         self._timeout_ns = int(self.session_timeout * 1e9)
         self._max_age_ns = int(self.max_age * 1e9) if max_age > 0 else None
@@ -189,7 +218,14 @@ class TeleopServer:
         n = robot.n
         self._writer = ReplyWriter(n)
         self._writer.q[:] = controller.q  # raises InvalidInput if the controller was never reset
+        self._writer2 = ReplyWriter(n, LATEST_VERSION)
+        self._writer2.q[:] = self._writer.q
+        velocity = self._writer2.velocity
+        assert velocity is not None  # a version-2 writer has one
+        self._velocity: FloatArray = velocity
+        self._velocity[:] = controller.velocity
         self._T = np.eye(4)
+        self._inputs = CommandInputs(n)
         # Receive buffers, larger than any valid packet (a longer datagram is truncated), for a
         # batch of datagrams that queued up while the server was busy; their sizes and senders.
         self._rxs = [bytearray(2048) for _ in range(_BATCH)]
@@ -210,6 +246,7 @@ class TeleopServer:
         self._hellos = 0
         self._byes = 0
         self._holds = 0
+        self._hold_steps = 0
         self._expired = 0
         self._gaps = 0
         self._socket_errors = 0
@@ -225,6 +262,8 @@ class TeleopServer:
         self._tokens_at = 0
         self._last_valid = 0
         self._holding = True
+        self._braking = False  # holding, and the arm not at rest yet: one hold() per period
+        self._next_brake = 0
 
         self._stop = threading.Event()
         self._lock = threading.Lock()  # guards the snapshot in status()
@@ -251,7 +290,8 @@ class TeleopServer:
 
         ``received``, ``accepted``, ``hello``, ``bye``, one count per rejection reason (lower-case
         :class:`~robustik.protocol.Reason` names), and the events ``watchdog_holds``,
-        ``sessions_expired``, ``sequence_gaps`` (commands never received) and ``socket_errors``.
+        ``hold_steps`` (the server's own decelerating steps while it holds), ``sessions_expired``,
+        ``sequence_gaps`` (commands never received) and ``socket_errors``.
         ``received`` is the sum of ``accepted``, ``hello``, ``bye`` and the reasons.
         """
         out = {
@@ -264,6 +304,7 @@ class TeleopServer:
             if reason != Reason.OK:
                 out[reason.name.lower()] = self._counts[reason]
         out["watchdog_holds"] = self._holds
+        out["hold_steps"] = self._hold_steps
         out["sessions_expired"] = self._expired
         out["sequence_gaps"] = self._gaps
         out["socket_errors"] = self._socket_errors
@@ -327,6 +368,8 @@ class TeleopServer:
                 wait = _IDLE_POLL_S * 1e3
                 if self._session and not self._holding:
                     wait = min(wait, (self._last_valid + self._watchdog_ns - now) * 1e-6)
+                if self._braking:
+                    wait = min(wait, (self._next_brake - now) * 1e-6 - 0.05)
                 if end is not None:
                     wait = min(wait, (end - now) * 1e-6)
                 poller.poll(max(0.0, wait) + 0.05)  # [ms]; a little late rather than early
@@ -364,16 +407,43 @@ class TeleopServer:
         if self._session:
             idle = now - self._last_valid
             if not self._holding and idle > self._watchdog_ns:
-                self._holding = True
+                self._start_hold(now)
                 self._holds += 1
             if idle > self._timeout_ns:
                 self._end_session()
                 self._expired += 1
+        if self._braking and now >= self._next_brake:
+            self._brake(now)
+
+    def _start_hold(self, now: int) -> None:
+        """Hold: from now on the arm decelerates, one :meth:`Controller.hold` per period, to rest."""
+        if not self._holding:
+            self._holding = True
+            self._braking = bool(np.any(self.controller.velocity != 0.0))
+            self._next_brake = now
+
+    def _brake(self, now: int) -> None:
+        """One decelerating step of the hold (within the acceleration limits); stop braking at rest."""
+        ctrl = self.controller
+        q = ctrl.hold()
+        self._commit(q)
+        self._hold_steps += 1
+        # One step per period; after a stall, the next one a period from now (never a burst).
+        self._next_brake = max(self._next_brake + self._period_ns, now + self._period_ns // 2)
+        self._braking = bool(np.any(ctrl.velocity != 0.0))
+        if self._on_step is not None:
+            self._on_step(self._writer.q, _HOLD | _HELD)
+
+    def _commit(self, q: FloatArray) -> None:
+        """The new joint command (and velocity) into both versions' replies."""
+        self._writer.q[:] = q
+        self._writer2.q[:] = q
+        self._velocity[:] = self.controller.velocity
 
     def _end_session(self) -> None:
         self._session = 0
         self._owner = None
-        self._holding = True
+        self._start_hold(time.perf_counter_ns())
 
     def _handle_batch(self, count: int, now: int) -> None:
         """Handle ``count`` datagrams that queued up while the server was busy, oldest first.
@@ -402,19 +472,24 @@ class TeleopServer:
 
     def _handle(self, rx: bytearray, nbytes: int, addr: tuple[str, int], now: int) -> None:
         self._received += 1
-        mtype, reason, session, seq, ts = parse_datagram(rx, nbytes, self._T, self.max_position)
+        if nbytes > 4 and rx[4] == LATEST_VERSION:
+            version = LATEST_VERSION
+            mtype, reason, session, seq, ts = parse_datagram_v2(rx, nbytes, self._inputs, self.max_position)
+        else:
+            version = 1
+            mtype, reason, session, seq, ts = parse_datagram(rx, nbytes, self._T, self.max_position)
         if reason and reason < _FIRST_REFUSED:
             self._counts[reason] += 1
-        elif mtype == _COMMAND:
-            self._command(addr, session, seq, ts, reason, now)
         elif mtype == _HELLO:
-            self._hello(addr, session, now)
-        else:
+            self._hello(addr, session, now, version)
+        elif mtype == _BYE:
             self._bye(addr, session)
+        else:
+            self._command(addr, session, seq, ts, reason, now, mtype, version)
 
-    def _refuse(self, addr: tuple[str, int], session: int, seq: int, reason: Reason) -> None:
+    def _refuse(self, addr: tuple[str, int], session: int, seq: int, reason: Reason, version: int) -> None:
         self._counts[reason] += 1
-        self._send(refused_datagram(session, seq, reason), addr)
+        self._send(refused_datagram(session, seq, reason, version), addr)
 
     def _send(self, data: bytes | memoryview, addr: tuple[str, int]) -> None:
         try:
@@ -422,9 +497,9 @@ class TeleopServer:
         except OSError:  # a full buffer or an unreachable sender: the command still stands
             self._socket_errors += 1
 
-    def _hello(self, addr: tuple[str, int], session: int, now: int) -> None:
+    def _hello(self, addr: tuple[str, int], session: int, now: int, version: int) -> None:
         if self._session and addr != self._owner:
-            self._refuse(addr, session, 0, Reason.BUSY)
+            self._refuse(addr, session, 0, Reason.BUSY, version)
             return
         self._hellos += 1
         if session != self._session:  # a new session (a repeated hello keeps the sequence state)
@@ -447,6 +522,7 @@ class TeleopServer:
             0 if self._inv_edges is None else len(self._inv_edges),
             matrix_to_pose(ctrl.robot.fk(q)),
             q,
+            version,
         )
         self._send(welcome.encode(), addr)
 
@@ -460,15 +536,30 @@ class TeleopServer:
             self._byes += 1
             self._end_session()
 
-    def _command(self, addr: tuple[str, int], session: int, seq: int, ts: int, pose: int, now: int) -> None:
+    def _command(
+        self,
+        addr: tuple[str, int],
+        session: int,
+        seq: int,
+        ts: int,
+        payload: int,
+        now: int,
+        kind: int = _COMMAND,
+        version: int = 1,
+    ) -> None:
+        """A command of any kind: the session, order, age and payload checks, then its execution.
+
+        ``payload`` is the parser's reason for the payload (0 when it passed). The order of the
+        checks is the same for every kind (docs/protocol.md); a rejection changes nothing.
+        """
         if not self._session:
-            self._refuse(addr, session, seq, Reason.NO_SESSION)
+            self._refuse(addr, session, seq, Reason.NO_SESSION, version)
             return
         if addr != self._owner:
-            self._refuse(addr, session, seq, Reason.BUSY)
+            self._refuse(addr, session, seq, Reason.BUSY, version)
             return
         if session != self._session:
-            self._refuse(addr, session, seq, Reason.NO_SESSION)
+            self._refuse(addr, session, seq, Reason.NO_SESSION, version)
             return
         last = self._last_seq
         if seq <= last:
@@ -477,7 +568,7 @@ class TeleopServer:
         self._gaps += seq - last - 1
         self._last_seq = seq
         if ts < self._last_ts:
-            self._reject(addr, seq, ts, Reason.TIME_REGRESSED, now)
+            self._reject(addr, seq, ts, Reason.TIME_REGRESSED, now, version)
             return
         self._last_ts = ts
         if self._max_age_ns is not None:
@@ -490,47 +581,66 @@ class TeleopServer:
             self._offset = offset
             self._offset_at = now
             if delay - offset > self._max_age_ns:
-                self._reject(addr, seq, ts, Reason.LATE, now)
+                self._reject(addr, seq, ts, Reason.LATE, now, version)
                 return
-        if pose:
-            self._reject(addr, seq, ts, Reason(pose), now)
+        if payload:
+            self._reject(addr, seq, ts, Reason(payload), now, version)
+            return
+        ctrl = self.controller
+        if kind == _SYNC:
+            self._sync(addr, seq, ts, now)
+            return
+        if kind == _TWIST and not self._twist_in_range():
+            self._reject(addr, seq, ts, Reason.OUT_OF_RANGE, now, version)
             return
         tokens = min(self._burst, self._tokens + (now - self._tokens_at) * self._tokens_per_ns)
         self._tokens_at = now
         if tokens < 1.0:
             self._tokens = tokens
-            self._reject(addr, seq, ts, Reason.RATE_LIMITED, now)
+            self._reject(addr, seq, ts, Reason.RATE_LIMITED, now, version)
             return
         self._tokens = tokens - 1.0
-        ctrl = self.controller
+        held = 0
         try:
-            q = ctrl.step(self._T)
+            if kind == _COMMAND:
+                q = ctrl.step(self._T if version == 1 else self._inputs.T)
+            elif kind == _MASKED:
+                q = ctrl.step(self._inputs.T, mask=self._inputs.mask)
+            elif kind == _TWIST:
+                q = ctrl.step_twist(self._inputs.twist, FRAMES[self._inputs.frame])  # type: ignore[arg-type]
+            else:
+                q = ctrl.hold()
+                held = _HELD
         except InvalidInput:
-            self._reject(addr, seq, ts, Reason.INVALID_POSE, now)
+            self._reject(addr, seq, ts, Reason.INVALID_POSE, now, version)
             return
-        w = self._writer
-        w.q[:] = q
-        cflags = ctrl.flags
-        self._damping = ctrl.damping
-        inv = self._inv_edges
-        if inv is not None:
-            best = math.inf
-            j = 0
-            for i, d in enumerate(ctrl.scheme.distances.tolist()):
-                d *= inv[i]
-                if d < best:
-                    best = d
-                    j = i
-            if best < math.inf:  # NaN distances (no update yet) leave the last values
-                self._region = j
-                self._distance = best
-                self._singular = _SINGULAR if best < 1.0 else 0
-        flags = (cflags & _CONTROLLER_BITS) | self._singular
-        if cflags & TASK_BOUNDED:
-            flags |= _TASK
+        self._commit(q)
+        w = self._writer if version == 1 else self._writer2
+        flags = held
+        if not held:
+            cflags = ctrl.flags
+            self._damping = ctrl.damping
+            inv = self._inv_edges
+            if inv is not None:
+                best = math.inf
+                j = 0
+                for i, d in enumerate(ctrl.scheme.distances.tolist()):
+                    d *= inv[i]
+                    if d < best:
+                        best = d
+                        j = i
+                if best < math.inf:  # NaN distances (no update yet) leave the last values
+                    self._region = j
+                    self._distance = best
+                    self._singular = _SINGULAR if best < 1.0 else 0
+            flags = cflags & _CONTROLLER_BITS
+            if cflags & TASK_BOUNDED:
+                flags |= _TASK
+        flags |= self._singular
         if self._holding:
             flags |= _HOLD
             self._holding = False
+            self._braking = False
         self._last_valid = now
         self._accepted += 1
         if self._on_step is not None:
@@ -548,10 +658,57 @@ class TeleopServer:
         )
         self._send(data, addr)
 
-    def _reject(self, addr: tuple[str, int], seq: int, ts: int, reason: Reason, now: int) -> None:
+    def _twist_in_range(self) -> bool:
+        """Whether the commanded position moved by the twist stays within ``max_position``.
+
+        Each frame's integration moves the position by at most ``|v| dt`` beyond a rotation about
+        the base origin (which keeps its distance), so ``|p| + |v| dt`` bounds the new distance. A
+        turn of more than half a turn in one period is no device's velocity.
+        """
+        ctrl = self.controller
+        xi = self._inputs.twist
+        dt = ctrl.dt
+        reach = float(np.linalg.norm(ctrl.commanded_pose()[:3, 3])) + math.hypot(*xi[:3].tolist()) * dt
+        return reach <= self.max_position and math.hypot(*xi[3:].tolist()) * dt <= math.pi
+
+    def _sync(self, addr: tuple[str, int], seq: int, ts: int, now: int) -> None:
+        """Re-seed the controller from the measured joints (no step, no token of the rate limit)."""
+        ctrl = self.controller
+        q_measured = self._inputs.q
+        if np.any(q_measured < self._sync_lower) or np.any(q_measured > self._sync_upper):
+            self._reject(addr, seq, ts, Reason.OUTSIDE_LIMITS, now, LATEST_VERSION)
+            return
+        try:
+            ctrl.sync(q_measured, tolerance=self.sync_tolerance)
+        except InvalidInput:  # pragma: no cover - the checks above are the controller's
+            self._reject(addr, seq, ts, Reason.OUTSIDE_LIMITS, now, LATEST_VERSION)
+            return
+        self._commit(ctrl.q)
+        self._last_valid = now  # the session is alive; a hold (if any) goes on from the measured q
+        self._accepted += 1
+        w = self._writer2
+        flags = _SYNCED | self._singular | (_HOLD if self._holding else 0)
+        if self._on_step is not None:
+            self._on_step(w.q, flags)
+        data = w.pack(
+            self._session,
+            seq,
+            ts,
+            flags,
+            0,
+            time.perf_counter_ns() - now,
+            self._region,
+            self._damping,
+            self._distance,
+        )
+        self._send(data, addr)
+
+    def _reject(
+        self, addr: tuple[str, int], seq: int, ts: int, reason: Reason, now: int, version: int = 1
+    ) -> None:
         self._counts[reason] += 1
         flags = _REJECTED | self._singular | (_HOLD if self._holding else 0)
-        data = self._writer.pack(
+        data = (self._writer if version == 1 else self._writer2).pack(
             self._session,
             seq,
             ts,
