@@ -361,11 +361,13 @@ def test_one_kilohertz_for_two_seconds_loses_nothing():
             welcome = client.hello()
             np.testing.assert_array_equal(welcome.q, Q0)
             replies, rtts = _paced(client, targets, 1000.0)
-        assert _wait_for(lambda: server.counters["bye"] == 1)
+        assert _wait_for(lambda: server.counters["bye"] == 1 and not server.braking)
         counters = server.counters
     assert [r.seq for r in replies] == list(range(1, n + 1))
     assert not any(r.rejected for r in replies)
-    assert counters["accepted"] == n and counters["sequence_gaps"] == 0 and len(steps) == n
+    held = [f for f in steps if f & Status.HELD]  # after the bye, the arm is brought to rest
+    assert len(held) == counters["hold_steps"]
+    assert counters["accepted"] == n and counters["sequence_gaps"] == 0 and len(steps) - len(held) == n
     assert counters["received"] == n + 2  # the hello and the bye
     regions = len(ctrl.scheme.region_names)
     assert all(0 <= r.region < regions and r.distance > 1.0 and r.damping == 0.0 for r in replies)

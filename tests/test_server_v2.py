@@ -349,7 +349,7 @@ def test_the_watchdog_brings_the_arm_to_rest_within_the_acceleration_limits():
                 time.sleep(0.001)
             assert np.any(ctrl.state().dq != 0.0)
             commanded = len(steps)
-            assert _wait_for(lambda: server.holding and not server._braking, timeout=5.0)
+            assert _wait_for(lambda: server.holding and not server.braking, timeout=5.0)
             status = server.status()
     assert status.counters["watchdog_holds"] == 1
     held = steps[commanded:]

@@ -315,6 +315,11 @@ class TeleopServer:
         """Whether the arm is held: no valid command within the watchdog time (or none yet)."""
         return self._holding
 
+    @property
+    def braking(self) -> bool:
+        """Whether the server is bringing the arm to rest (holding, and the arm still moving)."""
+        return self._braking
+
     def status(self) -> ServerStatus:
         """A snapshot (safe to call from another thread)."""
         with self._lock:
