@@ -133,7 +133,7 @@ def hostile(rng: np.random.Generator, master: Peer, intruder: Peer, pose: tuple[
     if kind in (2, 3, 4, 5, 6):
         offset, values = {
             2: (0, [ord("X")]),
-            3: (4, [0, 2, 255]),
+            3: (4, [0, 3, 255]),  # version 2 is served
             4: (5, [0, 4, 0x81, 0x82, 0x83, 0xFF]),
             5: (int(rng.choice([6, 7, 12, 13])), list(range(1, 256))),
             6: (8, [0]),
