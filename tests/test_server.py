@@ -205,7 +205,10 @@ def _malformed(
 def test_hostile_input_never_moves_the_arm_and_every_valid_command_is_answered():
     rng = np.random.default_rng(0)
     n_bad, n_good = 10_000, 1_000
-    with running(rate_hz=1e6, max_age=0.0) as server:  # no rate or age limit: sent in bursts
+    # No rate or age limit: sent in bursts. No watchdog either: at 1 MHz its hold would bring the
+    # arm to rest over 1e5 cycles of hold(), one per pass of the server's loop, which slows this
+    # test twentyfold (the hold is tested in tests/test_server_v2.py).
+    with running(rate_hz=1e6, max_age=0.0, watchdog=30.0, session_timeout=60.0) as server:
         raw = Raw(server)
         intruder = Raw(server, session=99)
         assert raw.hello().session == raw.session
