@@ -366,14 +366,23 @@ def test_hold_decelerates_within_the_acceleration_limits(ur5):
     delta = ctrl.max_acceleration * dt * dt
     dq = ctrl.state().dq
     assert np.max(np.abs(dq)) > 5 * np.max(delta)  # moving well above one cycle's change
+    cycles, least = 0, int(np.max(np.abs(dq) / delta))  # the cycles the most loaded joint needs
     for _ in range(200):
         q = ctrl.hold()
         new = ctrl.state().dq
         assert np.all(np.abs(new - dq) <= delta * (1 + 1e-9))
         assert np.all(np.abs(new) <= np.abs(dq) + 1e-15)
         assert np.all((q >= ur5.lower) & (q <= ur5.upper))
+        # The motion keeps its direction: each step is the last one scaled by one factor, and some
+        # joint brakes at its full acceleration bound (the quickest such stop).
+        if np.any(new != 0.0):
+            f = np.dot(new, dq) / np.dot(dq, dq)
+            np.testing.assert_allclose(new, f * dq, rtol=0.0, atol=1e-15)
+            assert np.max(np.abs(new - dq) / delta) > 1.0 - 1e-9
+            cycles += 1
         dq = new
     np.testing.assert_array_equal(dq, 0.0)
+    assert cycles >= least
     np.testing.assert_allclose(ctrl.commanded_pose(), ur5.fk(q), atol=1e-12)
 
 

@@ -500,8 +500,9 @@ def test_watchdog_holds_and_resumes_without_a_jump():
             assert status.holding and status.counters["watchdog_holds"] == 1
             # Held where it came to rest: within the acceleration limits from where it was (the
             # deceleration itself: tests/test_server_v2.py).
+            # Every joint slows by one factor, so all stop in the cycles the most loaded one needs.
             speed = np.abs(replies[-1].q - replies[-2].q)  # the last step
-            braking = speed * (speed / (ctrl.max_acceleration * ctrl.dt**2) + 2.0)
+            braking = speed * (np.max(speed / (ctrl.max_acceleration * ctrl.dt**2)) + 2.0)
             assert np.all(np.abs(status.q - replies[-1].q) <= braking * (1 + 1e-9))
             # Meanwhile the master moved on: the next command is 5 cm and 0.15 rad away.
             far = _moved(T0, 0.2)

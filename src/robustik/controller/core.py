@@ -789,8 +789,8 @@ class Controller:
     def hold(self) -> FloatArray:
         """One cycle that brings the arm to rest within the acceleration limits; returns the command.
 
-        Every joint's step shrinks by the same factor, the largest one that keeps each within its
-        acceleration bound (so the motion keeps its direction as it slows), then within its step
+        Every joint's step shrinks by the same factor, the smallest one that keeps each within its
+        acceleration bound (the quickest stop that keeps the motion's direction), then within its step
         interval (the braking bound keeps it inside the limits). The command pose is then the
         controlled frame's pose where the arm stops (:meth:`commanded_pose`).
         """
@@ -801,7 +801,8 @@ class Controller:
         moving = speed > 0.0
         factor = 1.0
         if np.any(moving):
-            factor = float(np.min(np.maximum(speed[moving] - pr.max_change[moving], 0.0) / speed[moving]))
+            # f s_i >= s_i - a_i for every joint: f >= max_i (1 - a_i / s_i)
+            factor = float(np.max(np.maximum(speed[moving] - pr.max_change[moving], 0.0) / speed[moving]))
         dq = np.clip(factor * st.dq, sc.lo, sc.hi)
         q = np.clip(st.q + dq, pr.lower, pr.upper)
         dq = q - st.q
