@@ -32,19 +32,7 @@ def open_finding(robot: object) -> str | None:
     Each is a finding not fixed yet, kept in ``open/chain/`` and described in docs/reliability.md;
     the fuzzers skip them (a fuzzer that meets a hang stops there) and go on looking for others.
     """
-    import numpy as np
-
-    speed, lower, upper = robot.max_speed, robot.lower, robot.upper  # type: ignore[attr-defined]
-    if np.any(speed < 1e-9):
-        return "the controller's step does not return for a speed limit of 1e-12 or below"
-    bound = np.abs(np.concatenate([lower[np.isfinite(lower)], upper[np.isfinite(upper)]]))
-    if np.any(bound > 1e6):
-        return (
-            "huge joint ranges (limits of 1e308) are accepted, but the controller's step does not return "
-            "far out on them, and a mimic joint's angle overflows there (NaN in FK)"
-        )
-    if 0.0 < robot.reach < 1e-300:  # type: ignore[attr-defined]
-        return "the task weight pi / reach overflows for a subnormal reach (LinAlgError in the scheme)"
+    del robot  # none open now: the controller's hangs and the overflows of findings before were fixed
     return None
 
 

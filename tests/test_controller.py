@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from robustik import InvalidInput, InvalidParameter, Joint, Robot, robots
 from robustik.controller import RECOVERING, Controller
+from robustik.controller.core import MIN_RATE
 from robustik.schemes import Constant, Paper, SingularValues, Undamped
 from robustik.spatial import rotz, so3_exp, transl
 
@@ -698,15 +699,24 @@ _DEGENERATE_CHAINS = {
 @pytest.mark.parametrize("name", sorted(_DEGENERATE_CHAINS))
 def test_degenerate_chains_step_within_their_limits(name):
     # Fuzz findings: the step never returned (the braking bound's count of cycles overflowed), or
-    # the task weight overflowed. Each step now returns a command within the limits and the bounds.
+    # the task weight overflowed. Each step now returns a command within the limits and the bounds;
+    # a speed limit below MIN_RATE is refused (its steps are lost in rounding), and the least one
+    # accepted steps.
     urdf = f'<robot name="d"><link name="l0"/><link name="l1"/>{_DEGENERATE_CHAINS[name]}</robot>'
     robot = Robot.from_urdf(urdf)
-    ctrl = Controller(robot)
+    if name == "tiny speed limit":
+        with pytest.raises(InvalidParameter, match="speed limits of \\['j0'\\] are below"):
+            Controller(robot)
+        with pytest.raises(InvalidParameter, match="acceleration limits"):
+            Controller(robot, max_speed=[1.0], max_acceleration=[1e-300])
+        ctrl = Controller(robot, max_speed=[MIN_RATE])
+    else:
+        ctrl = Controller(robot)
     q = robot.mid_q()
     ctrl.reset(q)
     target = robot.fk(np.clip(q + 0.5, robot.lower, robot.upper))
     for _ in range(5):
         out = ctrl.step(target)
         assert np.all(np.isfinite(out)) and robot.within_limits(out)
-        assert np.all(np.abs(out - q) <= robot.max_speed / ctrl.rate_hz * (1 + 1e-9) + 1e-300)
+        assert np.all(np.abs(out - q) <= ctrl.max_speed / ctrl.rate_hz * (1 + 1e-9) + 1e-300)
         q = out

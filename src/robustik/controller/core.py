@@ -62,6 +62,7 @@ __all__ = [
     "DEFAULT_MAX_SPEED",
     "HELD",
     "LIMIT_CLAMPED",
+    "MIN_RATE",
     "RECOVERING",
     "SOLVER_FLOOR",
     "SPEED_LIMITED",
@@ -93,6 +94,10 @@ _F64 = np.dtype(np.float64)
 _SCALED_TIP_SPEEDS = (1.0, 2.0)
 _VELOCITY_TIME = 0.1  # [s] the time constant of the command velocity's estimate
 _RECOVERY_ATTEMPTS = 6  # position-IK solves (different restarts) when the arm is stuck
+
+MIN_RATE = 1e-6
+"""The least speed [rad/s or m/s] and acceleration [rad/s^2 or m/s^2] limit a controller accepts:
+below it a joint's step per cycle is lost in rounding (and underflows for subnormal limits)."""
 
 SYNC_TOLERANCE = 0.02
 """[rad or m] How far outside its limits :meth:`Controller.sync` accepts a measured joint: encoder
@@ -313,8 +318,9 @@ class Controller:
 
     Raises:
         InvalidParameter: a rate, speed, acceleration, bound or brake time that is not finite and
-            > 0, ``refine < 0``, a scheme built for another robot, an unknown ``solve``, a mask that
-            is not six finite weights >= 0 with one > 0, an unknown ``task_frame`` or ``link``.
+            > 0, a speed or acceleration limit below :data:`MIN_RATE`, ``refine < 0``, a scheme
+            built for another robot, an unknown ``solve``, a mask that is not six finite weights
+            >= 0 with one > 0, an unknown ``task_frame`` or ``link``.
     """
 
     def __init__(
@@ -397,12 +403,21 @@ class Controller:
             if speed.shape != (n,) or not np.all(np.isfinite(speed)) or not np.all(speed > 0):
                 raise InvalidParameter(f"max_speed must be {n} finite values > 0, got {max_speed}")
         if max_acceleration is None:
-            accel = speed / DEFAULT_ACCELERATION_TIME
+            with np.errstate(over="ignore"):  # a speed limit near the largest double: no bound
+                accel = speed / DEFAULT_ACCELERATION_TIME
         else:
             accel = _joint_values(max_acceleration, n, "max_acceleration")
             if accel.shape != (n,) or np.any(np.isnan(accel)) or not np.all(accel > 0):
                 raise InvalidParameter(
                     f"max_acceleration must be {n} values > 0 (inf: none), got {max_acceleration}"
+                )
+        for name, values in (("speed", speed), ("acceleration", accel)):
+            slow = values < MIN_RATE
+            if np.any(slow):
+                joints = [robot.joint_names[i] for i in np.flatnonzero(slow)]
+                raise InvalidParameter(
+                    f"the {name} limits of {joints} are below {MIN_RATE:g} (rad or m, per s or s^2): "
+                    f"a step that small is lost in rounding; give max_{name}="
                 )
         self.max_speed = speed
         self.max_speed.setflags(write=False)
@@ -435,11 +450,9 @@ class Controller:
         self._mask_overridden = False
         revolute = np.array(robot.joint_types) != "prismatic"
         if max_linear_speed is None:
-            max_linear_speed = (
-                float(robot.reach * speed[revolute].sum() + speed[~revolute].sum())
-                if solve == "bounded"
-                else _SCALED_TIP_SPEEDS[0]
-            )
+            with np.errstate(over="ignore"):  # (inf: no bound)
+                tip_speed = float(robot.reach * speed[revolute].sum() + speed[~revolute].sum())
+            max_linear_speed = tip_speed if solve == "bounded" else _SCALED_TIP_SPEEDS[0]
         if max_angular_speed is None:
             max_angular_speed = (
                 (float(speed[revolute].sum()) if np.any(revolute) else 1.0)

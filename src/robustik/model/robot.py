@@ -296,6 +296,16 @@ class Robot:
             frames[k, 14] = a
             frames[k, 15] = 1.0 if first[k] else 0.0
             plain = plain and self.joint_variables[k] == k and a == 1.0 and b == 0.0
+            if a != 1.0 or b != 0.0:
+                # The mimic joint's position over its master's range must be a number (a huge range
+                # times a multiplier overflows, and the kinematics would be NaN there).
+                lo, hi = (master.lower, master.upper) if master.type != "continuous" else (-math.pi, math.pi)
+                finite = math.isfinite(lo) and math.isfinite(hi)
+                if finite and not (math.isfinite(a * lo + b) and math.isfinite(a * hi + b)):
+                    raise ModelError(
+                        f"joint {j.name!r} ({a:g} x {master.name!r} + {b:g}) overflows over its master's "
+                        f"range [{lo:g}, {hi:g}]"
+                    )
             reach += math.hypot(*j.origin[:3, 3].tolist())  # scaled: no overflow
             if j.type == "prismatic":
                 # Over the master's range (its own limits do not hold a mimic joint); a continuous
