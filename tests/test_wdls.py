@@ -323,10 +323,11 @@ def test_fewer_joints_than_rows_undamped(rng):
         assert np.linalg.norm(wx * (dx - J @ info.dq)) <= r_ls * (1 + 1e-8)
 
 
-# An open finding (the property tests found its kind): for n < m, P = Jw Jw^T is singular by
-# construction, yet the pivot test (a pivot not above 1e-12 max P_ii counts as zero) can miss it when
-# the leading block is ill-conditioned: the last pivot's rounding residue, about u ||P|| cond, passes
-# for a positive pivot. The step then uses 1 / (that residue) where the floor was meant.
+# A finding of the property tests: for n < m, P = Jw Jw^T is singular by construction, yet the pivot
+# test (a pivot not above 1e-12 max P_ii counts as zero) missed it when the leading block is
+# ill-conditioned: the last pivot's rounding residue, about u ||P|| cond, passed for a positive pivot,
+# and the step used 1 / (that residue) where the floor was meant. For n < m the floor is now taken
+# at once.
 OPEN_N_BELOW_M = (
     [
         [44.864705724357002, -0.77090960034705558, -22.131631155861925, 51.064993761967727],
@@ -343,7 +344,6 @@ OPEN_N_BELOW_M = (
 )  # fmt: skip
 
 
-@pytest.mark.xfail(strict=True, reason="open: the floor is missed for this n < m case (see OPEN_N_BELOW_M)")
 def test_fewer_joints_than_rows_always_take_the_floor():
     J = np.column_stack([np.array(OPEN_N_BELOW_M[0]), OPEN_N_BELOW_M[1]])
     dx = np.array(OPEN_N_BELOW_M[2])
@@ -351,7 +351,17 @@ def test_fewer_joints_than_rows_always_take_the_floor():
     info = wdls_info(J, dx, ones6, ones5, 0.0)
     ls = np.linalg.lstsq(J, dx, rcond=None)[0]
     assert info.floored
-    np.testing.assert_allclose(info.dq, ls, rtol=1e-6)
+    # The floored step is the least-squares one to the damping's bias, floor / sigma_min^2, plus the
+    # rounding of J^T y along the direction P nearly loses: y's part there is the residual over the
+    # floor, and J^T cancels it only to about u sigma_max (the factor that passed the pivot test by
+    # rounding was 21 % off).
+    s = np.linalg.svd(J, compute_uv=False)
+    floor = info.damping_used
+    residual = np.linalg.norm(dx - J @ ls)
+    bound = (
+        4 * floor / s[-1] ** 2 * np.linalg.norm(ls) + 6 * 5 * np.finfo(float).eps * s[0] * residual / floor
+    )
+    assert np.linalg.norm(info.dq - ls) <= bound < 0.01 * np.linalg.norm(ls)
 
 
 def test_floor_for_a_zero_jacobian():

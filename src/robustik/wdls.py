@@ -38,8 +38,11 @@ Matrices that are not positive definite
     then applies a *damping floor*: when a Cholesky pivot is not above
     ``DAMPING_FLOOR_REL * max(1, max_i P_ii)`` (the *floor*), it forms :math:`P_w` again with the
     damping raised to the floor, factors that, and returns the floor-damped solution, which is finite
-    and is the minimiser of the cost above with :math:`\alpha` = floor. For n < m this is, to about
-    the floor's relative size, the weighted least-squares solution. The kernels report this with the
+    and is the minimiser of the cost above with :math:`\alpha` = floor. For n < m, where
+    :math:`P_w` is singular by construction, the damping is raised to the floor at once (a pivot
+    test can pass the rounding residue of an ill-conditioned block): the step is then the weighted
+    least-squares one to the floor's bias and to the rounding of :math:`J_w^T y` along the lost
+    direction (about ``u sigma_max |r| / floor``, r the residual). The kernels report this with the
     return code :data:`WDLS_FLOORED` and the damping actually used; :func:`wdls_info` exposes both.
     A zero joint weight is allowed only with ``damping > 0`` (the paper's rule), so that a joint with
     weight 0 gets exactly ``dq_i = 0`` (or ``v_i`` in the form (18)).
@@ -188,13 +191,16 @@ def _form_jw(J: FloatArray, wx: FloatArray, wq: FloatArray, work: FloatArray) ->
 
 
 @nb.njit(cache=True, inline="always")
-def _factor(m: int, n: int, damping: float, work: FloatArray, accept: float) -> tuple[bool, float]:
+def _factor(
+    m: int, n: int, damping: float, work: FloatArray, accept: float, at_least_floor: bool = False
+) -> tuple[bool, float]:
     """Steps 3 and 4a of (17): form the lower triangle of ``P = Jw Jw^T + damping I`` and factor it.
 
     ``P`` is formed from ``Jw`` in ``work[0 : m n]`` and overwritten by its Cholesky factor C in
     ``work[m n : m n + m m]``. Returns ``(ok, floor)`` with ``floor`` equal to
     ``DAMPING_FLOOR_REL * max(1, max_i P_ii)``; ``ok`` is False when a pivot is not above
-    ``accept * floor`` (the factor is then incomplete).
+    ``accept * floor`` (the factor is then incomplete). With ``at_least_floor`` the damping is
+    raised to the floor before the factorisation (P is singular by construction).
     """
     c0 = m * n
     # P, lower triangle only (symmetry): P_ij = sum_k Jw_ik Jw_jk (+ damping on the diagonal).
@@ -214,6 +220,9 @@ def _factor(m: int, n: int, damping: float, work: FloatArray, accept: float) -> 
     floor = DAMPING_FLOOR_REL * pmax
     if not math.isfinite(floor):
         return False, floor
+    if at_least_floor and damping < floor:
+        for i in range(m):
+            work[c0 + i * m + i] += floor - damping
     tol = accept * floor
     # Cholesky-Banachiewicz, row by row, in place: C_ij overwrites P_ij once P_ij has been read.
     for i in range(m):
@@ -239,10 +248,19 @@ def _factor_floored(m: int, n: int, damping: float, work: FloatArray) -> int:
     Returns :data:`WDLS_OK`, :data:`WDLS_FLOORED` or :data:`WDLS_FAILED`.
     """
     last = m * n + m * m + m
-    ok, floor = _factor(m, n, damping, work, 1.0)
-    if ok:
-        work[last] = damping
-        return WDLS_OK
+    if m > n:
+        # Fewer joints than rows: P is singular by construction, and a factor that passes the pivot
+        # test only passes it by rounding (an ill-conditioned leading block leaves a residue above
+        # the floor, and the step is then far from the least-squares one): take the floor at once.
+        ok, floor = _factor(m, n, damping, work, 1e-3, True)
+        if ok:
+            work[last] = max(damping, floor)
+            return WDLS_OK if damping >= floor else WDLS_FLOORED
+    else:
+        ok, floor = _factor(m, n, damping, work, 1.0)
+        if ok:
+            work[last] = damping
+            return WDLS_OK
     if not math.isfinite(floor):
         return WDLS_FAILED
     used = max(damping, floor)

@@ -285,6 +285,10 @@ class Robot:
         reach = 0.0
         plain = n == m
         for k, (j, (master, a, b)) in enumerate(zip(joints, drives, strict=True)):
+            if not (math.isfinite(a) and math.isfinite(b)):
+                raise ModelError(
+                    f"joint {j.name!r}: its mimic's composed multiplier {a:g} and offset {b:g} overflow"
+                )
             C = _rotation_to_z(j.axis)
             F = previous_c_inv @ j.origin @ C
             if b != 0.0:
