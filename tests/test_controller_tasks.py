@@ -179,7 +179,8 @@ def test_a_mask_per_command_applies_to_that_command_only(ur5):
     ctrl.step(T)
     np.testing.assert_array_equal(ctrl.last.task_mask, np.ones(6))
     before = ctrl.state()
-    for bad in ([1, 1, 1], [0] * 6, [1, 1, 1, -1, 0, 0], [1, 1, np.nan, 0, 0, 0], "position"):
+    huge, tiny = [1, 1, 1, 0, 0, 5.5e303], [1, 1, 1, 1e-9, 0, 0]  # beyond MASK_RANGE (a fuzz finding)
+    for bad in ([1, 1, 1], [0] * 6, [1, 1, 1, -1, 0, 0], [1, 1, np.nan, 0, 0, 0], "position", huge, tiny):
         with pytest.raises(InvalidInput):
             ctrl.step(T, mask=bad)
         np.testing.assert_array_equal(ctrl.state().q, before.q)
@@ -187,7 +188,7 @@ def test_a_mask_per_command_applies_to_that_command_only(ur5):
     np.testing.assert_array_equal(ctrl.last.task_mask, np.ones(6))
 
 
-@pytest.mark.parametrize("bad", [[1, 1, 1], [0] * 6, [1, -1, 1, 1, 1, 1], [np.inf] * 6])
+@pytest.mark.parametrize("bad", [[1, 1, 1], [0] * 6, [1, -1, 1, 1, 1, 1], [np.inf] * 6, [2e6] * 6])
 def test_a_bad_task_mask_or_frame_or_link_is_refused(ur5, bad):
     with pytest.raises(InvalidParameter):
         Controller(ur5, task_mask=bad)

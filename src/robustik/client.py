@@ -449,6 +449,8 @@ def _mask_fields(mask: npt.ArrayLike) -> tuple[float, float, float, float, float
     except (TypeError, ValueError) as exc:
         raise InvalidInput(f"a task mask is 6 numbers: {exc}") from None
     if arr.shape != (6,) or mask_reason(*arr.tolist()) != Reason.OK:
-        raise InvalidInput(f"a task mask is 6 finite weights >= 0, one of them > 0, got {mask!r}")
+        raise InvalidInput(
+            f"a task mask is 6 weights, each 0 or in [1e-06, 1e+06], one of them > 0, got {mask!r}"
+        )
     fields: tuple[float, float, float, float, float, float] = tuple(arr.tolist())
     return fields

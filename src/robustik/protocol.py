@@ -38,6 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 from robustik.errors import InvalidInput, RobustikError
+from robustik.masks import mask_is_valid
 from robustik.spatial import FloatArray, validate_pose
 
 __all__ = [
@@ -197,7 +198,7 @@ class Reason(enum.IntEnum):
     BAD_FRAME = 18
     """A twist's frame code is not one of :data:`FRAMES`."""
     BAD_MASK = 19
-    """A task mask that is not six finite weights >= 0 with one of them > 0."""
+    """A task mask that breaks the controller's rule (:func:`robustik.masks.mask_is_valid`)."""
     OUTSIDE_LIMITS = 20
     """A sync's measured joints are further outside the joint limits than the server's tolerance."""
 
@@ -309,17 +310,12 @@ def pose_reason(
 
 
 def mask_reason(w0: float, w1: float, w2: float, w3: float, w4: float, w5: float) -> Reason:
-    """Check a task mask: six finite weights >= 0, one of them > 0 (the controller's rule).
+    """Check a task mask by the controller's rule (:func:`robustik.masks.mask_is_valid`).
 
     Returns:
         :attr:`Reason.OK` or :attr:`Reason.BAD_MASK`.
     """
-    positive = False
-    for w in (w0, w1, w2, w3, w4, w5):
-        if not (math.isfinite(w) and w >= 0.0):
-            return Reason.BAD_MASK
-        positive = positive or w > 0.0
-    return Reason.OK if positive else Reason.BAD_MASK
+    return Reason.OK if mask_is_valid((w0, w1, w2, w3, w4, w5)) else Reason.BAD_MASK
 
 
 def pose_to_matrix_into(

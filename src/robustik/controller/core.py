@@ -51,6 +51,7 @@ from robustik.controller.step import (
 )
 from robustik.controller.task import MESSAGES, NONFINITE_STATE, check_command
 from robustik.errors import InvalidInput, InvalidParameter
+from robustik.masks import MASK_RANGE, mask_is_valid
 from robustik.model import Robot
 from robustik.model.kinematics import chain_single
 from robustik.schemes import Paper, Scheme, SingularValues
@@ -236,13 +237,16 @@ def default_scheme(
 
 
 def _task_mask(value: npt.ArrayLike, error: type[Exception]) -> FloatArray:
-    """(6,) row weights from ``value``: finite, >= 0, one > 0 (bools count as 0 and 1)."""
+    """(6,) row weights from ``value``: each 0 or within :data:`~robustik.masks.MASK_RANGE`, one > 0."""
     try:
         mask = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
         raise error(f"the task mask must be 6 numbers, got {value!r}: {exc}") from None
-    if mask.shape != (6,) or not np.all(np.isfinite(mask)) or np.any(mask < 0.0) or not np.any(mask > 0.0):
-        raise error(f"the task mask must be 6 finite weights >= 0, one of them > 0, got {value!r}")
+    if not mask_is_valid(mask.tolist()):
+        lo, hi = MASK_RANGE
+        raise error(
+            f"the task mask must be 6 weights, each 0 or in [{lo:g}, {hi:g}], one of them > 0, got {value!r}"
+        )
     return mask
 
 
