@@ -51,6 +51,8 @@ class MinkTracker:
         tip: The tip link.
         rate_hz: Control rate [Hz].
         posture: Whether to add the posture task.
+        orientation_cost: The frame task's orientation cost: 1, 0 (position only) or one per axis
+            of the tip frame (``(1, 1, 0)``: the roll about its z axis free).
     """
 
     def __init__(

@@ -648,6 +648,10 @@ class TeleopServer:
             self._braking = False
         self._last_valid = now
         self._accepted += 1
+        self._answer(w, addr, seq, ts, flags, now)
+
+    def _answer(self, w: ReplyWriter, addr: tuple[str, int], seq: int, ts: int, flags: int, now: int) -> None:
+        """Reply to an executed command (or a sync) with the writer ``w`` whose q is the new command."""
         if self._on_step is not None:
             self._on_step(w.q, flags)
         data = w.pack(
@@ -693,20 +697,7 @@ class TeleopServer:
         self._accepted += 1
         w = self._writer2
         flags = _SYNCED | self._singular | (_HOLD if self._holding else 0)
-        if self._on_step is not None:
-            self._on_step(w.q, flags)
-        data = w.pack(
-            self._session,
-            seq,
-            ts,
-            flags,
-            0,
-            time.perf_counter_ns() - now,
-            self._region,
-            self._damping,
-            self._distance,
-        )
-        self._send(data, addr)
+        self._answer(w, addr, seq, ts, flags, now)
 
     def _reject(
         self, addr: tuple[str, int], seq: int, ts: int, reason: Reason, now: int, version: int = 1
