@@ -16,7 +16,8 @@ by hand (:mod:`robustik.protocol`) so that it can also send what no client would
 
 Checked and reported: the server never exits; a rejected command's reply carries the unchanged q
 (bit for bit); every executed step stays within the joint speed limits; the server executed no
-more steps than the valid commands it was sent (so no hostile datagram moved the arm); the
+more steps than the valid commands it was sent, and no reply carried the sequence number of a
+hostile datagram that was not rejected (so no hostile datagram moved the arm); the
 server's resident memory every 10 s (flat: its growth after the first minute); the round trip
 percentiles, overall and per minute; the server's counters and the master's. Exit status 1 if a
 check failed. Prints figures (``--markdown`` also writes them as a page).
@@ -84,6 +85,7 @@ class Peer:
         self.session = session
         self.seq = 0
         self.sent: list[bytes] = []  # a few valid command datagrams, to replay
+        self.hostile: dict[int, str] = {}  # the sequence numbers that hostile datagrams used up
 
     def close(self) -> None:
         """Close the socket (no bye)."""
@@ -148,11 +150,15 @@ def hostile(rng: np.random.Generator, master: Peer, intruder: Peer, pose: tuple[
         if kind == 7:
             bad[int(rng.integers(0, 7))] = float(rng.choice([math.nan, math.inf, -math.inf]))
         elif kind == 8:
-            bad[3:] = [v * float(rng.choice([0.0, 0.5, 1.01, 1e9])) for v in bad[3:]]
+            # One factor for the whole quaternion, so its norm is the factor: never unit. (A factor
+            # drawn per component made a unit quaternion about once in 3,000, which was executed.)
+            factor = float(rng.choice([0.0, 0.5, 1.01, 1e9]))
+            bad[3:] = [v * factor for v in bad[3:]]
         else:
             bad[int(rng.integers(0, 3))] = float(rng.choice([1e300, -1e7, 100.0]))
         master.send(master.command(tuple(bad)))
-        return ("nan or inf pose", "not a unit quaternion", "out of range")[kind - 7]
+        master.hostile[master.seq] = ("nan or inf pose", "not a unit quaternion", "out of range")[kind - 7]
+        return master.hostile[master.seq]
     if kind == 10:
         master.send(Command(master.session, master.seq, time.perf_counter_ns(), pose).encode())  # type: ignore[arg-type]
         return "duplicate"
@@ -162,8 +168,9 @@ def hostile(rng: np.random.Generator, master: Peer, intruder: Peer, pose: tuple[
     if kind == 12:
         master.send(Command(master.session ^ 0x5A5A, 2**63, 0, pose).encode())  # type: ignore[arg-type]
         return "other session"
-    if kind == 13:
+    if kind == 13 and master.seq:  # the session's first command sets its clock: any stamp is valid
         master.send(master.command(pose, ts=1))
+        master.hostile[master.seq] = "earlier timestamp"
         return "earlier timestamp"
     if kind == 14:
         master.send(bytes(good) + bytes(5000))
@@ -300,6 +307,9 @@ def main() -> int:
                 q_last = msg.q
                 if msg.seq != master.seq:
                     counts["late replies"] += 1
+                    what = master.hostile.get(msg.seq)
+                    if what is not None:
+                        failures.append(f"a hostile datagram ({what}) was executed")
                     continue
                 counts["executed"] += 1
                 uncertain = False
