@@ -141,7 +141,8 @@ def evaluate_arm(
 
 HEADER = (
     f"{'arm':16} {'tracker':15} {'pos worst':>9} {'median':>8} {'rot worst':>9} {'median':>8} "
-    f"{'lim/spd/acc':>11} {'peak acc':>8} {'p50':>6} {'p99':>6} | {'hard end':>16} {'spd':>4} {'fail':>5}"
+    f"{'lim/spd/acc':>11} {'peak acc':>8} {'p50':>6} {'p99':>6} | {'hard end':>16} {'rev':>4} {'spd':>4} "
+    f"{'fail':>5}"
 )
 UNITS = (
     f"{'':16} {'':15} {'[mm]':>9} {'[mm]':>8} {'[mrad]':>9} {'[mrad]':>8} {'[steps]':>11} {'[/s2]':>8} "
@@ -157,7 +158,7 @@ def print_row(arm: str, label: str, exact: Summary, hard: Summary, reachable: bo
         f"{arm:16} {label:15} {exact.pos_worst * 1e3:9.3g} {exact.pos_median * 1e3:8.2g} "
         f"{exact.rot_worst * 1e3:9.3g} {exact.rot_median * 1e3:8.2g} {viol:>11} "
         f"{exact.peak_acceleration:8.3g} {exact.step_p50:6.1f} {exact.step_p99:6.1f} | {end:>16} "
-        f"{hard.speed_violations:4d} {exact.failures + hard.failures:5d}",
+        f"{hard.reversals:4d} {hard.speed_violations:4d} {exact.failures + hard.failures:5d}",
         flush=True,
     )
 
@@ -174,12 +175,15 @@ def markdown(results: list[dict[str, object]], header: str) -> str:
         "step's command. Violations count steps (limits, URDF speed limits, acceleration limits of "
         f"speed limit / {DEFAULT_ACCELERATION_TIME} s). Hard run: out to 1.5x the tip's distance and "
         "back over 6 s, a 2.5 rad tool twist over 1 s, a 2 s hold; the error at the end of the hold "
-        "(\u2020: the final pose is not reachable by `robustik.ik` with restarts).",
+        "(\u2020: the final pose is not reachable by `robustik.ik` with restarts), and its joint speed "
+        "reversals (a joint moving faster than 20 % of its limit one way, then the other: the command "
+        "itself reverses each joint about twice; a tracker that swings back and forth at the "
+        "unreachable command adds one per swing).",
         "",
         "| arm | tracker | worst pos [mm] | median pos [mm] | worst rot [mrad] | median rot [mrad] "
         "| violations lim/speed/acc | peak acc [rad/s\u00b2] | step p50 / p99 [\u00b5s] "
-        "| hard: end error [mm, mrad] | hard: over-speed steps | QP failures |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| hard: end error [mm, mrad] | hard: reversals | hard: over-speed steps | QP failures |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for res in results:
         name = f"{res['arm']} ({res['joints']})"
@@ -192,7 +196,8 @@ def markdown(results: list[dict[str, object]], header: str) -> str:
                 f"| {e['rot_median'] * 1e3:.2g} "
                 f"| {e['limit_violations']}/{e['speed_violations']}/{e['accel_violations']} "
                 f"| {e['peak_acceleration']:.3g} | {e['step_p50']:.1f} / {e['step_p99']:.1f} "
-                f"| {h['end_pos'] * 1e3:.3g}, {h['end_rot'] * 1e3:.3g}{mark} | {h['speed_violations']} "
+                f"| {h['end_pos'] * 1e3:.3g}, {h['end_rot'] * 1e3:.3g}{mark} | {h['reversals']} "
+                f"| {h['speed_violations']} "
                 f"| {e['failures'] + h['failures']} |"
             )
             name = ""

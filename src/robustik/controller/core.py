@@ -296,6 +296,11 @@ class Controller:
             settles on the command; ``None`` for no braking. Default 0.1 s (figures:
             ``docs/method.md``).
         refine: Extra Newton steps per cycle while the step is exact (0: the paper's one solve).
+        curvature: Whether the bounded solve, while a step leaves an error, adds the curvature of
+            the cost that its Gauss-Newton model misses along the last step (where it is positive):
+            steadier at commands out of reach, where the model's curvature vanishes at the
+            stretched configuration and the steps swing across it (``docs/method.md``; figures both
+            ways in ``docs/benchmarks/curvature.md``). Off in :meth:`literal`.
         solve: ``"bounded"`` (default): the weighted cost minimised over each joint's interval of
             speed, acceleration and limits; ``"scaled"``: the paper's method, one solve scaled
             uniformly to the speed limits and clipped at the position limits.
@@ -340,6 +345,7 @@ class Controller:
         correction_budget: float | None = 0.9,
         correction_brake_time: float | None = 0.1,  # [s]
         refine: int = 2,
+        curvature: bool = True,
         solve: Literal["bounded", "scaled"] = "bounded",
         recovery_time: float | None = 0.1,  # [s]
         redundancy: Objective | None = DEFAULT_REDUNDANCY,
@@ -363,6 +369,8 @@ class Controller:
             raise InvalidParameter(f"correction_budget must be in (0, 1] or None, got {correction_budget!r}")
         if not (_is_real(refine) and math.isfinite(refine) and int(refine) == refine and refine >= 0):
             raise InvalidParameter(f"refine must be an integer >= 0, got {refine!r}")
+        if not isinstance(curvature, (bool, np.bool_)):
+            raise InvalidParameter(f"curvature must be True or False, got {curvature!r}")
         if solve not in ("bounded", "scaled"):
             raise InvalidParameter(f"solve must be 'bounded' or 'scaled', got {solve!r}")
         if redundancy is not None and not hasattr(redundancy, "kind"):
@@ -433,6 +441,7 @@ class Controller:
         self.correction_budget = correction_budget
         self.correction_brake_time = correction_brake_time
         self.refine = int(refine)
+        self.curvature = bool(curvature)
         self.solve = solve
         self.redundancy = redundancy
         self._frames = frames
@@ -469,6 +478,7 @@ class Controller:
         s[kernel.S_MAX_POS] = max_linear_speed * self.dt
         s[kernel.S_MAX_ROT] = max_angular_speed * self.dt
         s[kernel.S_REFINE] = refine
+        s[kernel.S_CURVATURE] = 1.0 if curvature else 0.0
         s[kernel.S_BUDGET] = 0.0 if correction_budget is None else correction_budget
         s[kernel.S_BRAKE] = 0.0 if correction_brake_time is None else 2.0 * self.dt / correction_brake_time
         s[kernel.S_BOUNDED] = 1.0 if solve == "bounded" else 0.0
@@ -530,6 +540,7 @@ class Controller:
             correction_budget=None,
             correction_brake_time=None,
             refine=0,
+            curvature=False,
             solve="scaled",
             redundancy=None,
         )
@@ -802,6 +813,7 @@ class Controller:
         self._st.q[:] = q
         self._st.memory[kernel.M_LEFT_ERROR] = 1.0  # the command may be off: split the correction
         self._st.memory[M_RECOVERING] = 0.0
+        self._st.memory[kernel.M_JACOBIAN] = 0.0  # the last step's Jacobian is not of this q's step
 
     def hold(self) -> FloatArray:
         """One cycle that brings the arm to rest within the acceleration limits; returns the command.
@@ -833,6 +845,7 @@ class Controller:
         st.command[:] = T
         st.memory[kernel.M_HAS_COMMAND] = 1.0
         st.memory[kernel.M_LEFT_ERROR] = 1.0
+        st.memory[kernel.M_JACOBIAN] = 0.0
         st.velocity[:] = 0.0
         out: FloatArray = q.copy()
         return out

@@ -149,7 +149,8 @@ S_RATE = 10  # [Hz] the control rate, 1 / dt
 S_FORESIGHT = 11  # foresight: gamma, lambda, D, margin, slope gain * dt, mu, recovery gain * dt
 S_STUCK_STEPS = 18  # cycles without progress, held at a limit, before STUCK (0: never)
 S_TASK_FRAME = 19  # 1: the task's rows in the frame of the controlled link's pose now; 0: the base's
-SETTINGS = 20
+S_CURVATURE = 20  # 1: the bounded solve adds the curvature its model misses (see _curvature_stage)
+SETTINGS = 21
 """Entries of ``Params.settings``."""
 
 # --- out: what the last cycle did, by slot ------------------------------------------------------
@@ -163,7 +164,8 @@ O_HERE = 6  # the foresight's score of the current configuration
 O_BEST = 7  # the best point's distance along the self-motion
 O_ROWS = 8  # k, the task's active rows
 O_WEIGHTS = 10  # (4,) the probe's weights (scratch)
-OUT = 14
+O_CURVATURE = 14  # the curvature along the last step that the model misses (see _curvature_stage)
+OUT = 15
 
 # --- memory: scalars carried from one cycle to the next ----------------------------------------
 M_HAS_COMMAND = 0
@@ -171,6 +173,7 @@ M_LEFT_ERROR = 1
 M_STUCK = 2  # cycles of the current stuck window (see _stuck_stage)
 M_STUCK_ERROR = 3  # the error at the window's start
 M_RECOVERING = 4  # 1 while the arm moves to a recovery configuration
+M_JACOBIAN = 5  # the rows' signature (_row_signature) when ``State.jacobian`` holds the last step's, else 0
 MEMORY = 8
 
 
@@ -192,6 +195,7 @@ class State(NamedTuple):
         anchor: (n,) the configuration after the last step that left no error (foresight: while
             the arm cannot follow the command, its self-motion is pulled back towards it).
         recovery: (n,) the configuration the arm moves to while recovering (memory M_RECOVERING).
+        jacobian: (6, n) the task's packed Jacobian at the last step's start (memory M_JACOBIAN).
     """
 
     q: FloatArray
@@ -206,6 +210,7 @@ class State(NamedTuple):
     probe_direction: FloatArray
     anchor: FloatArray
     recovery: FloatArray
+    jacobian: FloatArray
 
 
 class Scratch(NamedTuple):
@@ -227,8 +232,8 @@ class Scratch(NamedTuple):
     zlo: FloatArray  # (n,) the bounds of the scaled step z = dq / wq
     zhi: FloatArray
     z: FloatArray
-    G: FloatArray  # (6, n) the weighted Jacobian Wx J Wq
-    b: FloatArray  # (6,) Wx dx
+    G: FloatArray  # (7, n) the weighted Jacobian Wx J Wq (and the curvature row, see _bounded_solve)
+    b: FloatArray  # (7,) Wx dx (and 0)
     grad: FloatArray  # (n,) the redundancy objective's gradient
     direction: FloatArray  # (n,) the null-space step
     extra: FloatArray  # (n,) a refinement step
@@ -278,13 +283,13 @@ _TASK_VECTORS = 11  # the six-entry vectors of the task at the end of the scratc
 
 def state_size(n: int) -> int:
     """Length of the state buffer for n joints."""
-    return 9 * n + 16 + MEMORY + 6 + PROBE
+    return 15 * n + 16 + MEMORY + 6 + PROBE
 
 
 def scratch_size(n: int) -> int:
     """Length of the scratch buffer for n joints."""
-    work = wdls_work_size(6, n) + lsq_work_size(6, n) + null_work_size(6, n) + foresight_work_size(n)
-    return 16 * 3 + 6 * n * 4 + 6 * 6 + 15 * n + OUT + work + 12 * n + _TASK_VECTORS * 6
+    work = wdls_work_size(6, n) + lsq_work_size(7, n) + null_work_size(6, n) + foresight_work_size(n)
+    return 16 * 3 + 6 * n * 4 + n + 6 * 6 + 1 + 15 * n + OUT + work + 12 * n + _TASK_VECTORS * 6
 
 
 def params_size(n: int) -> int:
@@ -322,8 +327,22 @@ def state_views(buffer: FloatArray, n: int) -> State:
     anchor = buffer[o : o + n]
     o += n
     recovery = buffer[o : o + n]
+    o += n
+    jacobian = buffer[o : o + 6 * n].reshape((6, n))
     return State(
-        q, dq, dq_req, command, memory, posture, velocity, direction, probe, probe_direction, anchor, recovery
+        q,
+        dq,
+        dq_req,
+        command,
+        memory,
+        posture,
+        velocity,
+        direction,
+        probe,
+        probe_direction,
+        anchor,
+        recovery,
+        jacobian,
     )
 
 
@@ -339,15 +358,15 @@ def scratch_views(buffer: FloatArray, n: int) -> Scratch:
     o += 6 * n
     A = buffer[o : o + 6 * n].reshape((n, 6))
     o += 6 * n
-    G = buffer[o : o + 6 * n].reshape((6, n))
-    o += 6 * n
+    G = buffer[o : o + 7 * n].reshape((7, n))
+    o += 7 * n
     e = buffer[o : o + 6]
     f = buffer[o + 6 : o + 12]
     fb = buffer[o + 12 : o + 18]
     dx = buffer[o + 18 : o + 24]
-    b = buffer[o + 24 : o + 30]
-    e2 = buffer[o + 30 : o + 36]
-    o += 36
+    b = buffer[o + 24 : o + 31]
+    e2 = buffer[o + 31 : o + 37]
+    o += 37
     vecs = buffer[o : o + 15 * n].reshape((15, n))
     o += 15 * n
     T2 = buffer[o : o + 16].reshape((4, 4))
@@ -357,7 +376,7 @@ def scratch_views(buffer: FloatArray, n: int) -> Scratch:
     out = buffer[o : o + OUT]
     o += OUT
     w1 = wdls_work_size(6, n)
-    w2 = lsq_work_size(6, n)
+    w2 = lsq_work_size(7, n)
     wdls_work = buffer[o : o + w1]
     lsq_work = buffer[o + w1 : o + w1 + w2]
     w3 = null_work_size(6, n)
@@ -484,8 +503,12 @@ def _bounded_solve(
     state: IntArray,
     index: IntArray,
     reference: FloatArray,
+    previous: FloatArray,
 ) -> int:
     """The weighted cost (17) minimised over the box, into ``sc.z`` and ``sc.dq_requested``; flags.
+
+    Where the model misses curvature along the last step ``previous`` (``sc.out[O_CURVATURE]``
+    > 0, :func:`_curvature_stage`), the cost gains that curvature along it: one more row.
 
     With a reference ``v`` (the previous step's motion along the self-motion, foresight; zeros
     otherwise) the form (18): ``z = v + z'`` with the least ``z'``, so that a motion along the
@@ -504,7 +527,21 @@ def _bounded_solve(
     for j in range(n):
         sc.zlo[j] = sc.lo[j] / wq[j] - reference[j]
         sc.zhi[j] = sc.hi[j] / wq[j] - reference[j]
-    solves = bounded_lsq_into(sc.G[:k], sc.b[:k], damping, sc.zlo, sc.zhi, sc.z, state, index, sc.lsq_work)
+    rows = k
+    m = sc.out[O_CURVATURE]
+    if m > 0.0:  # the curvature the model misses along the last step d: the row sqrt(m) d^T / |d|
+        norm = 0.0
+        for j in range(n):
+            norm += previous[j] * previous[j]
+        c = math.sqrt(m / norm)
+        s = 0.0
+        for j in range(n):
+            sc.G[k, j] = c * previous[j] * wq[j]
+            s -= sc.G[k, j] * reference[j]
+        sc.b[k] = s
+        rows = k + 1
+    G, b = sc.G[:rows], sc.b[:rows]
+    solves = bounded_lsq_into(G, b, damping, sc.zlo, sc.zhi, sc.z, state, index, sc.lsq_work)
     sc.out[O_SOLVES] = solves
     for j in range(n):
         sc.z[j] += reference[j]
@@ -721,6 +758,46 @@ _ARRIVED = 1e-4  # [rad or m] the recovery is done within this of its configurat
 
 
 @nb.njit(cache=True, inline="always")
+def _row_signature(sc: Scratch, k: int) -> float:
+    """A number > 0 that tells the task's active rows apart (1 plus a bit per row)."""
+    s = 1.0
+    for i in range(k):
+        s += 2.0 ** (1 + int(sc.rows[i]))
+    return s
+
+
+@nb.njit(cache=True, inline="always")
+def _curvature_stage(st: State, sc: Scratch, k: int) -> float:
+    """The curvature along the last step that the Gauss-Newton model leaves out, where it is positive.
+
+    The cost ``||W_x e(q)||^2 / 2`` has the Hessian ``J^T W_x^2 J - sum_i (W_x^2 e)_i H_i`` (``H_i``
+    the second derivative of task row i); the solve keeps the first term only, which misses the
+    second where the error is large (an unreachable command: there the model's curvature vanishes
+    at the stretched configuration while the cost's does not, and the steps overshoot it back and
+    forth). Along the last step ``d`` (from the last q to this one) ``H_i [d, d]`` is
+    ``((J - J_last) d)_i`` to second order, so the missing curvature per unit step is
+    ``-(W_x^2 e)^T (J - J_last) d / |d|^2``, with e the error the last step left. Returns it when
+    positive (the model too flat there: the solve adds what it misses along d), else 0.
+    """
+    n = st.q.shape[0]
+    dd = 0.0
+    for j in range(n):
+        dd += st.dq[j] * st.dq[j]
+    if not dd > 0.0:
+        return 0.0
+    m = 0.0
+    for i in range(k):
+        r = int(sc.rows[i])
+        w = sc.wk[i]
+        s = 0.0
+        for j in range(n):
+            s += (sc.Jt[i, j] - st.jacobian[i, j]) * st.dq[j]
+        m -= w * w * (sc.et[r] - sc.ft[r]) * s
+    m /= dd
+    return m if m > 0.0 else 0.0
+
+
+@nb.njit(cache=True, inline="always")
 def _still(sc: Scratch, pr: Params) -> bool:
     """Whether the command's motion over this cycle is slower than the still thresholds."""
     f = sc.ft  # the task's part of the command's motion
@@ -845,12 +922,13 @@ def _refine_stage(
             err = max(err, abs(sc.e2k[i]))
         if err < _REFINE_TOL:
             break
-        pack_jacobian_into(sc.T, tool, sc.J, sc.rows, k, sc.Jt)
+        Jr = sc.J2t  # (Jt stays the Jacobian at the step's start, for the next step's curvature)
+        pack_jacobian_into(sc.T, tool, sc.J, sc.rows, k, Jr)
         if bounded:
             for i in range(k):
                 w = sc.wk[i]
                 for j in range(n):
-                    sc.G[i, j] = w * sc.Jt[i, j] * wq[j]
+                    sc.G[i, j] = w * Jr[i, j] * wq[j]
                 sc.b[i] = w * sc.e2k[i]
             for j in range(n):  # what the box leaves (a step at an end to rounding has no room there)
                 sc.zlo[j] = min((sc.lo[j] - sc.dq[j]) / wq[j], 0.0)
@@ -860,7 +938,7 @@ def _refine_stage(
                 break
             for j in range(n):
                 sc.extra[j] *= wq[j]
-        elif wdls_into(sc.Jt[:k], sc.e2k[:k], sc.wk[:k], wq, 0.0, sc.extra, False, sc.extra, sc.wdls_work):
+        elif wdls_into(Jr[:k], sc.e2k[:k], sc.wk[:k], wq, 0.0, sc.extra, False, sc.extra, sc.wdls_work):
             break
         ok = True
         for i in range(n):
@@ -943,6 +1021,17 @@ def _commit_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatA
         for j in range(4):
             st.command[i, j] = Tt[i, j]
     st.memory[M_HAS_COMMAND] = 1.0
+    # The task's Jacobian at this step's start, for the next step's curvature: only after a step
+    # that the refinement did not take (a refined step is exact to its reference by Newton steps,
+    # which account for the curvature along it).
+    k = int(sc.out[O_ROWS])
+    if sc.out[O_REFINED] == 0.0:
+        for i in range(k):
+            for j in range(n):
+                st.jacobian[i, j] = sc.Jt[i, j]
+        st.memory[M_JACOBIAN] = _row_signature(sc, k)
+    else:
+        st.memory[M_JACOBIAN] = 0.0
     # Whether this step left an error for the next to split off, budget and brake: a shortened,
     # scaled, clipped, held or weighted step. Damping alone does not count: inside a singularity
     # region each damped step leaves part of its error, which the next step's e takes up at once.
@@ -1021,6 +1110,13 @@ def control_cycle(
     if not alpha >= 0.0:
         alpha = math.nan
     damping = sv.params[P_CONDITIONING] if bounded else alpha  # conditioning only: the bounds do the limiting
+    curved = (
+        bounded
+        and pr.settings[S_CURVATURE] != 0.0
+        and st.memory[M_LEFT_ERROR] != 0.0
+        and st.memory[M_JACOBIAN] == _row_signature(sc, k)
+    )
+    sc.out[O_CURVATURE] = _curvature_stage(st, sc, k) if curved else 0.0
     sc.out[O_DAMPING] = damping
     sc.out[O_SOLVES] = 0.0
     sc.out[O_NULL] = 0.0
@@ -1041,7 +1137,7 @@ def control_cycle(
             if not flags & RECOVERING:
                 redundant = int(pr.settings[S_OBJECTIVE]) != NO_OBJECTIVE and n > k
                 _self_motion_stage(st, sc, pr, wq, every, index, redundant)
-                flags |= _bounded_solve(sc, pr, wq, damping, vstate, index, sc.dq_f)
+                flags |= _bounded_solve(sc, pr, wq, damping, vstate, index, sc.dq_f, st.dq)
                 if not flags & HELD:
                     # 7. redundancy
                     _redundancy_stage(frames, Tt, st, sc, pr, wq, every, index)

@@ -43,6 +43,7 @@ from robustik.spatial import FloatArray, pose_error, so3_exp
 
 __all__ = [
     "DEFAULT_ACCELERATION_TIME",
+    "REVERSAL_SPEED",
     "TASKS",
     "CaseRun",
     "Summary",
@@ -53,6 +54,7 @@ __all__ = [
     "exact_paths",
     "hard_run",
     "run_case",
+    "speed_reversals",
     "summarise",
     "task_case",
     "time_warp",
@@ -421,6 +423,7 @@ class Summary:
         step_p99: 99th percentile step time [us].
         end_pos: Position error at the last step of the last case [m].
         end_rot: Rotation error at the last step of the last case [rad].
+        reversals: Joint speed reversals (:func:`speed_reversals`), summed over the runs.
         failures: Steps the tracker reported as failed.
         nonfinite: Steps with NaN or inf in the joint command.
         steps: Steps in all.
@@ -439,6 +442,7 @@ class Summary:
     step_p99: float
     end_pos: float
     end_rot: float
+    reversals: int
     failures: int
     nonfinite: int
     steps: int
@@ -460,6 +464,35 @@ def _hold_nonfinite(q: FloatArray, finite: npt.NDArray[np.bool_], q0: FloatArray
     last = np.maximum.accumulate(np.where(finite, np.arange(len(q)), -1))
     held = np.concatenate([q0[None], q])[last + 1]
     return np.asarray(held)
+
+
+REVERSAL_SPEED = 0.2
+"""The fraction of a joint's speed limit above which a step counts as fast for :func:`speed_reversals`."""
+
+
+def speed_reversals(speeds: npt.ArrayLike, limits: npt.ArrayLike) -> int:
+    """How often a joint moved fast one way and then fast the other, summed over the joints.
+
+    A step is fast for a joint when its speed exceeds :data:`REVERSAL_SPEED` times the joint's
+    limit; a reversal is a fast step whose sign differs from the joint's previous fast step (slow
+    steps between them do not count). A smooth command reverses a joint where its own motion does;
+    a tracker that overshoots back and forth (at an unreachable command, for instance) adds a
+    reversal at every swing.
+
+    Args:
+        speeds: (N, n) signed joint speeds [rad/s or m/s], one row per step.
+        limits: (n,) the speed limits.
+
+    Returns:
+        The count.
+    """
+    v = np.asarray(speeds, dtype=float)
+    fast = np.abs(v) > REVERSAL_SPEED * np.asarray(limits, dtype=float)
+    count = 0
+    for j in range(v.shape[1]):
+        signs = np.sign(v[fast[:, j], j])
+        count += int(np.count_nonzero(signs[1:] != signs[:-1]))
+    return count
 
 
 def summarise(
@@ -491,7 +524,7 @@ def summarise(
         else np.broadcast_to(max_acceleration, (robot.n,))
     )
     pos, rot, times = [], [], []
-    limit = over_speed = over_accel = failures = nonfinite = steps = 0
+    limit = over_speed = over_accel = failures = nonfinite = steps = reversals = 0
     peak = peak_ratio = 0.0
     for run in runs:
         dt = run.case.dt
@@ -518,6 +551,7 @@ def summarise(
         over_speed += int(np.count_nonzero(np.any(v > speed * (1.0 + _RATE_TOL), axis=1) | ~finite))
         a = np.abs(np.diff(np.concatenate([np.zeros((1, robot.n)), dq]), axis=0)) / (dt * dt)
         over_accel += int(np.count_nonzero(np.any(a > accel * (1.0 + _RATE_TOL), axis=1) | ~finite))
+        reversals += speed_reversals(dq / dt, speed)
         peak = max(peak, float(np.max(a)))
         peak_ratio = max(peak_ratio, float(np.max(a / accel)))
         times.append(run.step_ns)
@@ -540,6 +574,7 @@ def summarise(
         step_p99=float(np.percentile(ns, 99)),
         end_pos=float(pos[-1][-1]),
         end_rot=float(rot[-1][-1]),
+        reversals=reversals,
         failures=failures,
         nonfinite=nonfinite,
         steps=steps,
