@@ -32,6 +32,7 @@ nav:
       - Tracking against pink and mink: tracking.md
       - Tracking, position and tool axis: tracking-axis.md
       - Tracking, position alone: tracking-position.md
+      - Tracking with and without curvature: benchmarks/curvature.md
       - The server's soak: soak.md
       - The demo's figures: benchmarks/demo.md
       - Recorded figures: benchmarks/recorded.md
