@@ -185,7 +185,8 @@ class State(NamedTuple):
         dq: (n,) the step applied.
         dq_requested: (n,) the solve's step before the guard (the ramps read its signs).
         command: (4, 4) the previous command.
-        memory: (4,) whether there is a previous command, whether the last step left an error.
+        memory: (MEMORY,) scalars by slot (``M_*``): whether there is a previous command, whether
+            the last step left an error, the stuck watch, the recovery, the Jacobian's rows.
         posture: (n,) the posture objective's reference (the configuration of the last reset).
         velocity: (6,) the command's velocity estimate [m/s; rad/s], low-pass filtered.
         direction: (n,) the self-motion direction of the last cycle (foresight; zeros at first).
@@ -250,7 +251,7 @@ class Scratch(NamedTuple):
     foresight_work: FloatArray
     # The task's k active rows, packed (first k rows or entries; see robustik.controller.task):
     Jt: FloatArray  # (6, n) the task Jacobian (in the task frame)
-    J2t: FloatArray  # (6, n) that of the foresight's configuration
+    J2t: FloatArray  # (6, n) that of the foresight's configuration, then of the refinement's
     wk: FloatArray  # (6,) the rows' weights
     ek: FloatArray  # (6,) the task error
     dxk: FloatArray  # (6,) the task step
@@ -794,7 +795,7 @@ def _curvature_stage(st: State, sc: Scratch, k: int) -> float:
             s += (sc.Jt[i, j] - st.jacobian[i, j]) * st.dq[j]
         m -= w * w * (sc.et[r] - sc.ft[r]) * s
     m /= dd
-    return m if m > 0.0 else 0.0
+    return m if 0.0 < m < math.inf else 0.0  # (an overflow adds nothing: the box still holds)
 
 
 @nb.njit(cache=True, inline="always")
