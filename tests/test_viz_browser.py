@@ -17,6 +17,7 @@ import viz_browser as vb
 from robustik import Undamped, robots
 
 W, H = 900, 600
+PAGE_TIMEOUT_MS = 90_000  # what a page action may take (the assertions do not depend on it)
 
 
 @pytest.fixture(scope="module")
@@ -46,12 +47,15 @@ def open_tab(browser, console):
     """A new tab on the console; returns (page, its client id)."""
     before = set(console.server.get_clients())
     page = browser.new_page(viewport={"width": W, "height": H})
+    # Software WebGL on a shared 2-core machine can take a while to draw a frame: Playwright's
+    # 30 s default for clicks and screenshots timed out there while another job ran.
+    page.set_default_timeout(PAGE_TIMEOUT_MS)
     page.goto(console.url)
     page.wait_for_selector("canvas", timeout=60_000)
     assert vb.wait_until(lambda: set(console.server.get_clients()) - before, timeout=30)
     (cid,) = set(console.server.get_clients()) - before
     page.get_by_text("You have control", exact=False).or_(page.get_by_text("Watching")).first.wait_for(
-        timeout=30_000
+        timeout=PAGE_TIMEOUT_MS
     )
     time.sleep(1.0)  # the camera and the scene arrive
     # The viewer's notice that WebGL runs in software covers part of the view: close it.
