@@ -27,7 +27,8 @@ def test_the_missing_curvature_matches_finite_differences_of_the_cost():
     # near the stretched arm the model misses much of the cost's curvature.
     robot = robots.ur5()
     mask = (1.0, 1.0, 1.0, 0.0, 0.0, 0.0)
-    ctrl = Controller(robot, task_mask=mask, redundancy=None, refine=0)  # every step unrefined
+    # refine=0: every step unrefined, so the curvature is estimated on every one
+    ctrl = Controller(robot, task_mask=mask, redundancy=None, refine=0, curvature=True)
     q0 = np.array([0.3, -1.2, 1.4, -0.4, 1.2, 0.0])
     ctrl.reset(q0)
     target = robot.fk(q0)
@@ -74,7 +75,7 @@ def test_curvature_keeps_the_arm_from_swinging_at_a_command_out_of_reach():
 def test_curvature_changes_nothing_where_every_step_is_exact():
     robot = robots.puma560()
     q0 = np.array([0.1, -0.6, 0.4, 0.2, 0.7, -0.3])
-    with_, without = Controller(robot), Controller(robot, curvature=False)
+    with_, without = Controller(robot, curvature=True), Controller(robot, curvature=False)
     with_.reset(q0)
     without.reset(q0)
     for t in np.linspace(0.0, 1.0, 200):  # from rest, within the speed and acceleration limits
@@ -88,6 +89,7 @@ def test_curvature_changes_nothing_where_every_step_is_exact():
 def test_curvature_must_be_a_bool():
     with pytest.raises(InvalidParameter, match="curvature"):
         Controller(robots.ur5(), curvature="yes")  # type: ignore[arg-type]
+    assert Controller(robots.ur5()).curvature is False  # off by default
     assert Controller.literal(robots.ur5()).curvature is False
 
 

@@ -300,7 +300,8 @@ class Controller:
             the cost that its Gauss-Newton model misses along the last step (where it is positive):
             steadier at commands out of reach, where the model's curvature vanishes at the
             stretched configuration and the steps swing across it (``docs/method.md``; figures both
-            ways in ``docs/benchmarks/curvature.md``). Off in :meth:`literal`.
+            ways in ``docs/benchmarks/curvature.md``). Default off: it slows the catch-up once the
+            command is back within reach (``docs/method.md``).
         solve: ``"bounded"`` (default): the weighted cost minimised over each joint's interval of
             speed, acceleration and limits; ``"scaled"``: the paper's method, one solve scaled
             uniformly to the speed limits and clipped at the position limits.
@@ -345,7 +346,7 @@ class Controller:
         correction_budget: float | None = 0.9,
         correction_brake_time: float | None = 0.1,  # [s]
         refine: int = 2,
-        curvature: bool = True,
+        curvature: bool = False,
         solve: Literal["bounded", "scaled"] = "bounded",
         recovery_time: float | None = 0.1,  # [s]
         redundancy: Objective | None = DEFAULT_REDUNDANCY,
