@@ -1022,11 +1022,11 @@ def _commit_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatA
         for j in range(4):
             st.command[i, j] = Tt[i, j]
     st.memory[M_HAS_COMMAND] = 1.0
-    # The task's Jacobian at this step's start, for the next step's curvature: only after a step
-    # that the refinement did not take (a refined step is exact to its reference by Newton steps,
-    # which account for the curvature along it).
+    # The task's Jacobian at this step's start, for the next step's curvature (with the option on):
+    # only after a step that the refinement did not take (a refined step is exact to its reference
+    # by Newton steps, which account for the curvature along it).
     k = int(sc.out[O_ROWS])
-    if sc.out[O_REFINED] == 0.0:
+    if pr.settings[S_CURVATURE] != 0.0 and sc.out[O_REFINED] == 0.0:
         for i in range(k):
             for j in range(n):
                 st.jacobian[i, j] = sc.Jt[i, j]
