@@ -55,7 +55,7 @@ from robustik.masks import MASK_RANGE, mask_is_valid
 from robustik.model import Robot
 from robustik.model.kinematics import chain_single
 from robustik.schemes import Paper, Scheme, SingularValues
-from robustik.spatial import FloatArray, orthonormalized, se3_exp, so3_exp
+from robustik.spatial import FloatArray, orthonormalized, se3_exp, so3_exp, so3_log
 
 __all__ = [
     "ACCEL_LIMITED",
@@ -95,6 +95,13 @@ _F64 = np.dtype(np.float64)
 _SCALED_TIP_SPEEDS = (1.0, 2.0)
 _VELOCITY_TIME = 0.1  # [s] the time constant of the command velocity's estimate
 _RECOVERY_ATTEMPTS = 6  # position-IK solves (different restarts) when the arm is stuck
+# A configuration that does not reach the command is moved to only when its weighted squared error
+# is at most this fraction of the current one (the error's norm at most half).
+_RECOVERY_GAIN = 0.25
+# A command within these of the last one searched for is the same command [m, rad]: its searches
+# back off (the windows skipped double after each search that found nothing, up to the last value).
+_SEARCH_SAME = (1e-3, 1e-2)
+_SEARCH_WAIT_MAX = 64
 
 MIN_RATE = 1e-6
 """The least speed [rad/s or m/s] and acceleration [rad/s^2 or m/s^2] limit a controller accepts:
@@ -250,6 +257,13 @@ def _task_mask(value: npt.ArrayLike, error: type[Exception]) -> FloatArray:
     return mask
 
 
+def _same_pose(a: FloatArray, b: FloatArray) -> bool:
+    """Whether the poses ``a`` and ``b`` are within :data:`_SEARCH_SAME` of each other."""
+    if np.linalg.norm(a[:3, 3] - b[:3, 3]) > _SEARCH_SAME[0]:
+        return False
+    return bool(np.linalg.norm(so3_log(a[:3, :3] @ b[:3, :3].T)) <= _SEARCH_SAME[1])
+
+
 def _joint_values(value: npt.ArrayLike, n: int, what: str) -> FloatArray:
     """(n,) floats from one value or n; InvalidParameter if they are not numbers (bools are not)."""
     if isinstance(value, (bool, np.bool_, str, bytes)):
@@ -309,12 +323,14 @@ class Controller:
             joint is held at its limit (a local minimum of the error within the limits, e.g. a
             wrist roll stopped at its limit that the other way round would reach) before the
             controller looks for another configuration that reaches the command (position IK from
-            the current one) and moves there joint by joint within the bounds, then tracks again;
-            ``None``: never (bounded solve only).
-        redundancy: The secondary objective of a redundant arm (n > 6), run in the null space of
-            the task (bounded solve only): :class:`~robustik.controller.redundancy.Posture`
-            (default, towards the configuration of the last reset),
-            :class:`~robustik.controller.redundancy.MidRange`,
+            the current one), or, out of reach, one with at most a quarter of the weighted squared
+            error, and moves there joint by joint within the bounds, then tracks again (searches
+            for a held command back off); ``None``: never (bounded solve only).
+        redundancy: The secondary objective of an arm with more joints than task rows, run in
+            the null space of the task (bounded solve only):
+            :class:`~robustik.controller.redundancy.Foresight` (default: where the commanded motion
+            stays feasible), :class:`~robustik.controller.redundancy.Posture` (towards the
+            configuration of the last reset), :class:`~robustik.controller.redundancy.MidRange`,
             :class:`~robustik.controller.redundancy.LimitBarrier`, or ``None``.
         task_mask: (6,) the task's row weights, position rows first: 1 (or any weight > 0) keeps a
             row in the task, 0 leaves the arm free along it (position only: ``(1, 1, 1, 0, 0, 0)``;
@@ -503,6 +519,9 @@ class Controller:
             0.0 if recovery_time is None else max(1.0, round(recovery_time * self.rate_hz))
         )
         self.recoveries = 0
+        self._searched: FloatArray | None = None  # the command of the last recovery search
+        self._search_wait = 0  # stuck windows to wait after the next search that finds nothing / 2
+        self._search_skip = 0  # stuck windows still to skip before searching again for it
         s[kernel.S_RATE] = self.rate_hz
         s[kernel.S_TASK_FRAME] = 1.0 if task_frame == "tool" else 0.0
         # Recovery's position IK solves for the tip's full pose only.
@@ -516,6 +535,7 @@ class Controller:
         self._sc: kernel.Scratch = kernel.scratch_views(self._scratch, n)
         self._pr = pr
         self._ready = False
+        self._warm_up()
 
     @classmethod
     def literal(
@@ -573,6 +593,7 @@ class Controller:
         self._pr.mask[:] = self.task_mask
         self._mask_overridden = False
         self._engaged, self._anchor, self._reanchor = True, None, False
+        self._searched, self._search_wait, self._search_skip = None, 0, 0
         self._ready = True
 
     def _joint_vector(self, value: npt.ArrayLike, name: str) -> FloatArray:
@@ -851,6 +872,24 @@ class Controller:
         out: FloatArray = q.copy()
         return out
 
+    def _warm_up(self) -> None:
+        """Load the compiled step (and the recovery's IK) now rather than in the first cycles.
+
+        The first call of a compiled function in a process loads it from the cache (tens of ms):
+        done here, on copies of the buffers, it does not delay the first control cycle or the first
+        recovery of a real-time loop.
+        """
+        if not getattr(control_cycle, "signatures", True):  # (a numba dispatcher: its loaded types)
+            buffers = (self._state, self._scratch, self._iscratch, self._params, *self._kernel)
+            copies = [np.copy(b) for b in buffers]
+            control_cycle(self._frames, np.eye(4), *copies)
+        if self._full_task and self.recovery_time is not None:
+            from robustik.ik import _ik_single, ik
+
+            if not getattr(_ik_single, "signatures", True):
+                q = np.clip(np.zeros(self.robot.n), self.robot.lower, self.robot.upper)
+                ik(self.robot, self.robot.fk(q), q0=q, seed=0, max_iter=1)
+
     def _nearest_turn(self, solution: FloatArray, q: FloatArray) -> FloatArray:
         """``solution`` with each revolute joint turned by whole turns to be nearest ``q``, within limits."""
         out: FloatArray = solution.copy()
@@ -864,28 +903,59 @@ class Controller:
         return out
 
     def _recover(self, target: FloatArray) -> None:
-        """Look for configurations that reach the still command ``target``; move to the nearest.
+        """Look for configurations that reach the still command ``target``, or come nearer; move there.
 
         A few position-IK solves from the current configuration with different random restarts;
-        the solution the joints reach soonest (the largest ``|dq_i| / max_speed_i`` is least) wins.
+        of the solutions that reach the command, the one the joints reach soonest (the largest
+        ``|dq_i| / max_speed_i`` is least) wins. When none reaches it (a command out of reach, or
+        one the restarts missed), the configuration of least weighted error found wins if its
+        squared error is at most :data:`_RECOVERY_GAIN` of the current one: the arm leaves a local
+        minimum of the error for a much lower one. Searches for the same command back off: after
+        one that moved nothing, the next waits one stuck window, then 2, 4, ... up to
+        :data:`_SEARCH_WAIT_MAX` (a search costs milliseconds; a held command out of reach would
+        otherwise cost one every window).
         """
         from robustik.ik import ik
 
+        if self._searched is not None and _same_pose(self._searched, target):
+            if self._search_skip > 0:
+                self._search_skip -= 1
+                return
+        else:
+            self._search_wait = 0
         q = self._st.q.copy()
         secondary: Literal["q0", "none"] = "q0" if self.robot.n > 6 else "none"  # near q on the self-motion
         best, soonest = None, math.inf
+        nearer, least = None, math.inf
         for attempt in range(_RECOVERY_ATTEMPTS):
             seed = _RECOVERY_ATTEMPTS * self.recoveries + attempt
             result = ik(self.robot, target, q0=q, seed=seed, max_iter=400, secondary=secondary)
+            candidate = self._nearest_turn(result.q, q)
             if result.success:
-                candidate = self._nearest_turn(result.q, q)
                 time = float(np.max(np.abs(candidate - q) / self.max_speed))
                 if time < soonest:
                     best, soonest = candidate, time
+            elif best is None:
+                cost = self._weighted_error(candidate, target)
+                if cost < least:
+                    nearer, least = candidate, cost
         self.recoveries += 1
+        self._searched = target.copy()
+        if best is None and nearer is not None and least <= _RECOVERY_GAIN * self._weighted_error(q, target):
+            best = nearer
         if best is not None and np.max(np.abs(best - q)) > 1e-3:
             self._st.recovery[:] = best
             self._st.memory[M_RECOVERING] = 1.0
+            self._search_wait = self._search_skip = 0
+        else:
+            self._search_wait = min(max(1, 2 * self._search_wait), _SEARCH_WAIT_MAX)
+            self._search_skip = self._search_wait
+
+    def _weighted_error(self, q: FloatArray, target: FloatArray) -> float:
+        """The squared task-weighted pose error ``|Wx e|^2`` of ``q`` at ``target`` (base frame)."""
+        T = self.robot.fk(q)
+        e = np.concatenate([target[:3, 3] - T[:3, 3], so3_log(target[:3, :3] @ T[:3, :3].T)])
+        return float(np.sum((self._pr.wx * e) ** 2))
 
     def _coerce(self, target: npt.ArrayLike) -> FloatArray:
         try:

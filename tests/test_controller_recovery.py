@@ -1,0 +1,112 @@
+"""The recovery of a controller stuck at a still command: out of reach, the search's back-off, warm-up.
+
+The case: an SO-101 (5 joints) through the tracking evaluation's hard run (out to 1.5x its reach and
+back, a 2.5 rad tool twist, a hold). Its final pose is out of reach; on the way back the elbow stops
+at its lower limit, a local minimum of the error far above the least one. The oracle of the least
+error is scipy's bounded least squares of the same weighted residual from many starts.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+import robustik.controller.core as core
+from robustik import Controller, robots
+from robustik.sim.tracking import exact_paths, hard_run
+from robustik.spatial import so3_log
+
+
+@pytest.fixture(scope="module")
+def so101_hard():
+    robot = robots.get("so101")
+    case = hard_run(robot, exact_paths(robot, 4, seed=0)[0].q0)
+    return robot, case
+
+
+def _run(robot, case, extra_hold=0, **kw):
+    ctrl = Controller(robot, **kw)
+    ctrl.reset(case.q0)
+    targets = list(case.targets) + [case.targets[-1]] * extra_hold
+    Q = np.array([ctrl.step(T) for T in targets])
+    return ctrl, Q
+
+
+def _residual(robot, wx, target):
+    def f(q):
+        T = robot.fk(q)
+        e = np.concatenate([target[:3, 3] - T[:3, 3], so3_log(target[:3, :3] @ T[:3, :3].T)])
+        return wx * e
+
+    return f
+
+
+def _least_cost(robot, wx, target, starts):
+    f = _residual(robot, wx, target)
+    best = np.inf
+    for q0 in starts:
+        sol = least_squares(f, q0, bounds=(robot.lower, robot.upper), xtol=1e-12, ftol=1e-12)
+        best = min(best, float(np.sum(sol.fun**2)))
+    return best
+
+
+def test_a_command_out_of_reach_leaves_a_local_minimum_for_a_much_lower_one(so101_hard, monkeypatch):
+    robot, case = so101_hard
+    target = case.targets[-1]
+    ctrl, Q = _run(robot, case)
+    wx = np.array(ctrl.scheme.wx)
+    f = _residual(robot, wx, target)
+    rng = np.random.default_rng(0)
+    starts = [Q[-1], case.q0, *rng.uniform(robot.lower, robot.upper, (30, robot.n))]
+    least = _least_cost(robot, wx, target, starts)
+    end = float(np.sum(f(Q[-1]) ** 2))
+    assert end <= 1.05 * least + 1e-12, (end, least)
+    # Safe on the way: within the limits, the speed and the acceleration limits.
+    v = np.diff(np.vstack([case.q0, Q]), axis=0) / ctrl.dt
+    a = np.diff(np.vstack([np.zeros(robot.n), v]), axis=0) / ctrl.dt
+    assert np.all(Q >= robot.lower) and np.all(Q <= robot.upper)
+    assert np.all(np.abs(v) <= ctrl.max_speed * (1 + 1e-9))
+    assert np.all(np.abs(a) <= ctrl.max_acceleration * (1 + 1e-6))
+    # Without moving to configurations that do not reach the command, the arm stays at the elbow's
+    # limit, with many times the least error.
+    monkeypatch.setattr(core, "_RECOVERY_GAIN", 0.0)
+    _, Q_exact_only = _run(robot, case)
+    stuck = float(np.sum(f(Q_exact_only[-1]) ** 2))
+    assert stuck > 20 * least, (stuck, least)
+    assert Q_exact_only[-1][2] == pytest.approx(robot.lower[2], abs=1e-9)
+
+
+def test_searches_for_a_held_command_back_off_and_resume_when_it_moves(so101_hard):
+    robot, case = so101_hard
+    # From the third path's start the search finds nothing much lower: the arm stays stuck, and
+    # held for 10 s more (about 120 stuck windows of 0.1 s) a search every window would be 120.
+    case = hard_run(robot, exact_paths(robot, 4, seed=0)[2].q0)
+    ctrl, _ = _run(robot, case, extra_hold=3000)
+    assert ctrl.last.limit_clamped and ctrl.last.pos_error > 1e-3
+    windows = (len(case.targets) - case.hold_start + 3000) / 30
+    assert ctrl.recoveries <= np.log2(windows) + 3, ctrl.recoveries
+    # A command moved by 5 mm is a new one: searched for within a few windows once it is still.
+    before = ctrl.recoveries
+    moved = case.targets[-1].copy()
+    moved[:3, 3] += [0.005, 0.0, 0.0]
+    for _ in range(300):
+        ctrl.step(moved)
+    assert ctrl.recoveries > before
+
+
+def test_a_controller_is_ready_to_step_when_built():
+    # The first call of a compiled function in a process loads it (tens of ms): construction does
+    # it, for the step and for the recovery's IK, so that the first cycles of a loop do not wait.
+    code = (
+        "from robustik import Controller, robots\n"
+        "from robustik.controller.step import control_cycle\n"
+        "from robustik.ik import _ik_single\n"
+        "assert not control_cycle.signatures and not _ik_single.signatures\n"
+        "Controller(robots.puma560())\n"
+        "assert control_cycle.signatures and _ik_single.signatures\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
