@@ -110,3 +110,55 @@ def test_a_controller_is_ready_to_step_when_built():
         "assert control_cycle.signatures and _ik_single.signatures\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
+
+
+@pytest.mark.parametrize(
+    ("mask", "frame"),
+    [
+        ((1, 1, 1, 1, 1, 1), "base"),
+        ((1, 1, 1, 1, 1, 0), "tool"),
+        ((1, 1, 1, 0, 1, 1), "base"),
+        ((1, 1, 1, 0, 0, 0), "base"),
+        ((1, 0.5, 2, 1, 1, 1), "tool"),
+    ],
+)
+def test_the_recovery_measures_the_task_error_as_the_step_does(mask, frame):
+    # The recovery's error in the task's rows (numpy) against the compiled step's record of it.
+    robot = robots.puma560()
+    mask = np.array(mask, dtype=float)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(robot.lower * 0.8, robot.upper * 0.8)
+        target = robot.fk(q + rng.normal(scale=0.5, size=robot.n))
+        ctrl = Controller(robot, task_mask=mask, task_frame=frame)
+        ctrl.reset(q)
+        ctrl.step(target)
+        expected = ctrl.last.task_error
+        np.testing.assert_allclose(
+            core._task_error(robot.fk(q), target, mask, frame == "tool"), expected, atol=1e-12
+        )
+
+
+@pytest.mark.parametrize(("task", "start"), [("axis", 0), ("axis", 3)])
+def test_a_masked_task_stuck_at_a_limit_recovers_to_its_command(task, start, monkeypatch):
+    # Position and tool axis (roll free): after the hard run the SO-101 stops with its elbow at
+    # the lower limit, 3-6 cm and 0.2-0.3 rad off a command that another configuration reaches.
+    from robustik.sim.tracking import TASKS, task_case
+
+    robot = robots.get("so101")
+    case = task_case(hard_run(robot, exact_paths(robot, 4, seed=0)[start].q0), task, 0)
+    mask, frame = TASKS[task]
+
+    def end_error():
+        ctrl = Controller(robot, task_mask=mask, task_frame=frame)
+        ctrl.reset(case.q0)
+        for T in case.targets:
+            q = ctrl.step(T)
+        e = core._task_error(robot.fk(q), case.targets[-1], np.array(mask), frame == "tool")
+        return np.linalg.norm(e[:3]), np.linalg.norm(e[3:])
+
+    pos, rot = end_error()
+    assert pos < 1e-9 and rot < 1e-9
+    monkeypatch.setattr(core.Controller, "_search_poses", lambda *args: [])
+    pos, rot = end_error()
+    assert pos > 0.01 and rot > 0.1

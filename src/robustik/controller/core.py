@@ -102,6 +102,8 @@ _RECOVERY_GAIN = 0.25
 # back off (the windows skipped double after each search that found nothing, up to the last value).
 _SEARCH_SAME = (1e-3, 1e-2)
 _SEARCH_WAIT_MAX = 64
+# [m, rad] A recovery solution within these of the command in the task's rows reaches it.
+_REACHED = (1e-5, 1e-5)
 
 MIN_RATE = 1e-6
 """The least speed [rad/s or m/s] and acceleration [rad/s^2 or m/s^2] limit a controller accepts:
@@ -257,11 +259,43 @@ def _task_mask(value: npt.ArrayLike, error: type[Exception]) -> FloatArray:
     return mask
 
 
-def _same_pose(a: FloatArray, b: FloatArray) -> bool:
-    """Whether the poses ``a`` and ``b`` are within :data:`_SEARCH_SAME` of each other."""
-    if np.linalg.norm(a[:3, 3] - b[:3, 3]) > _SEARCH_SAME[0]:
-        return False
-    return bool(np.linalg.norm(so3_log(a[:3, :3] @ b[:3, :3].T)) <= _SEARCH_SAME[1])
+def _task_error(T: FloatArray, target: FloatArray, mask: FloatArray, tool: bool) -> FloatArray:
+    """The (6,) error of the pose ``T`` at ``target`` in a task's rows, as the controller's step has it.
+
+    ``[p* - p; log(R* R^T)]``, turned into the tool frame by ``R^T`` when ``tool``, its inactive rows
+    0, and with one rotation axis free the swing error (the least rotation that brings the free axis
+    onto the command's, perpendicular to it) instead of the rotation rows
+    (:func:`robustik.controller.task.free_axis_error_into`).
+    """
+    R, Rs = T[:3, :3], target[:3, :3]
+    e = np.concatenate([target[:3, 3] - T[:3, 3], so3_log(Rs @ R.T)])
+    if tool:
+        e = np.concatenate([R.T @ e[:3], R.T @ e[3:]])
+    free = [i for i in range(3) if not mask[3 + i] > 0.0]
+    if len(free) == 1:
+        a = free[0]
+        unit = np.zeros(3)
+        unit[a] = 1.0
+        if tool:  # the tool's axis a against the command's, in the tool frame
+            w, c = np.cross(unit, R.T @ Rs[:, a]), float(R[:, a] @ Rs[:, a])
+        else:  # the base axis a in the tool's frame against the command's
+            w, c = np.cross(R @ Rs[a, :], unit), float(R[a, :] @ Rs[a, :])
+        sn = float(np.linalg.norm(w))
+        angle = math.atan2(sn, c)
+        if sn > 1e-300:
+            e[3:] = angle * w / sn
+        else:
+            e[3:] = 0.0
+            if c < 0.0:
+                e[3 + (a + 1) % 3] = math.pi
+    e[~(mask > 0.0)] = 0.0
+    return e
+
+
+def _same_command(a: FloatArray, b: FloatArray, mask: FloatArray, tool: bool) -> bool:
+    """Whether the commands ``a`` and ``b`` are within :data:`_SEARCH_SAME` in the task's rows."""
+    e = _task_error(a, b, mask, tool)
+    return bool(np.linalg.norm(e[:3]) <= _SEARCH_SAME[0] and np.linalg.norm(e[3:]) <= _SEARCH_SAME[1])
 
 
 def _joint_values(value: npt.ArrayLike, n: int, what: str) -> FloatArray:
@@ -322,10 +356,11 @@ class Controller:
         recovery_time: How long [s] the arm may make no progress towards a still command while a
             joint is held at its limit (a local minimum of the error within the limits, e.g. a
             wrist roll stopped at its limit that the other way round would reach) before the
-            controller looks for another configuration that reaches the command (position IK from
-            the current one), or, out of reach, one with at most a quarter of the weighted squared
-            error, and moves there joint by joint within the bounds, then tracks again (searches
-            for a held command back off); ``None``: never (bounded solve only).
+            controller looks for another configuration that reaches the command in the task's
+            rows (position IK from the current one, for poses of the command's family when rows
+            are free), or, out of reach, one with at most a quarter of the weighted squared error,
+            and moves there joint by joint within the bounds, then tracks again (searches for a
+            held command back off); ``None``: never (bounded solve only).
         redundancy: The secondary objective of an arm with more joints than task rows, run in
             the null space of the task (bounded solve only):
             :class:`~robustik.controller.redundancy.Foresight` (default: where the commanded motion
@@ -524,8 +559,6 @@ class Controller:
         self._search_skip = 0  # stuck windows still to skip before searching again for it
         s[kernel.S_RATE] = self.rate_hz
         s[kernel.S_TASK_FRAME] = 1.0 if task_frame == "tool" else 0.0
-        # Recovery's position IK solves for the tip's full pose only.
-        self._full_task = bool(np.all(mask > 0.0)) and frames is robot._frames
         self._command = np.eye(4)  # the commanded pose of step_twist and the clutch
         self._has_command = False
         self._engaged = True
@@ -709,7 +742,7 @@ class Controller:
                 self._pr.mask[:] = self.task_mask
                 self._mask_overridden = False
             self._reject(-flags)
-        if flags & STUCK and self._full_task and not self._mask_overridden:
+        if flags & STUCK:
             self._recover(Tt)
 
     @property
@@ -883,7 +916,7 @@ class Controller:
             buffers = (self._state, self._scratch, self._iscratch, self._params, *self._kernel)
             copies = [np.copy(b) for b in buffers]
             control_cycle(self._frames, np.eye(4), *copies)
-        if self._full_task and self.recovery_time is not None:
+        if self._frames is self.robot._frames and self.recovery_time is not None:
             from robustik.ik import _ik_single, ik
 
             if not getattr(_ik_single, "signatures", True):
@@ -905,44 +938,54 @@ class Controller:
     def _recover(self, target: FloatArray) -> None:
         """Look for configurations that reach the still command ``target``, or come nearer; move there.
 
-        A few position-IK solves from the current configuration with different random restarts;
-        of the solutions that reach the command, the one the joints reach soonest (the largest
-        ``|dq_i| / max_speed_i`` is least) wins. When none reaches it (a command out of reach, or
-        one the restarts missed), the configuration of least weighted error found wins if its
-        squared error is at most :data:`_RECOVERY_GAIN` of the current one: the arm leaves a local
-        minimum of the error for a much lower one. Searches for the same command back off: after
-        one that moved nothing, the next waits one stuck window, then 2, 4, ... up to
-        :data:`_SEARCH_WAIT_MAX` (a search costs milliseconds; a held command out of reach would
-        otherwise cost one every window).
+        A few position-IK solves from the current configuration with different random restarts, for
+        the command itself or, for a task with rotations free, for poses of the command's family
+        (:meth:`_search_poses`); of the solutions that reach the command in the task's rows, the
+        one the joints reach soonest (the largest ``|dq_i| / max_speed_i`` is least) wins. When none
+        reaches it (a command out of reach, or one the restarts missed), the configuration of least
+        weighted task error found wins if its squared error is at most :data:`_RECOVERY_GAIN` of
+        the current one: the arm leaves a local minimum of the error for a much lower one. Searches
+        for the same command back off: after one that moved nothing, the next waits one stuck
+        window, then 2, 4, ... up to :data:`_SEARCH_WAIT_MAX` (a search costs milliseconds; a held
+        command out of reach would otherwise cost one every window).
         """
         from robustik.ik import ik
 
-        if self._searched is not None and _same_pose(self._searched, target):
+        mask = self._pr.mask.copy()
+        tool = self.task_frame == "tool"
+        if self._searched is not None and _same_command(self._searched, target, mask, tool):
             if self._search_skip > 0:
                 self._search_skip -= 1
                 return
         else:
             self._search_wait = 0
         q = self._st.q.copy()
+        poses = self._search_poses(target, q, mask, tool)
+        if not poses:
+            return
         secondary: Literal["q0", "none"] = "q0" if self.robot.n > 6 else "none"  # near q on the self-motion
+        wk = mask * self._pr.wx
         best, soonest = None, math.inf
         nearer, least = None, math.inf
-        for attempt in range(_RECOVERY_ATTEMPTS):
+        for attempt, pose in enumerate(poses):
             seed = _RECOVERY_ATTEMPTS * self.recoveries + attempt
-            result = ik(self.robot, target, q0=q, seed=seed, max_iter=400, secondary=secondary)
+            result = ik(self.robot, pose, q0=q, seed=seed, max_iter=400, secondary=secondary)
             candidate = self._nearest_turn(result.q, q)
-            if result.success:
+            e = _task_error(self.robot.fk(candidate), target, mask, tool)
+            if np.linalg.norm(e[:3]) <= _REACHED[0] and np.linalg.norm(e[3:]) <= _REACHED[1]:
                 time = float(np.max(np.abs(candidate - q) / self.max_speed))
                 if time < soonest:
                     best, soonest = candidate, time
             elif best is None:
-                cost = self._weighted_error(candidate, target)
+                cost = float(np.sum((wk * e) ** 2))
                 if cost < least:
                     nearer, least = candidate, cost
         self.recoveries += 1
         self._searched = target.copy()
-        if best is None and nearer is not None and least <= _RECOVERY_GAIN * self._weighted_error(q, target):
-            best = nearer
+        if best is None and nearer is not None:
+            now = float(np.sum((wk * _task_error(self.robot.fk(q), target, mask, tool)) ** 2))
+            if least <= _RECOVERY_GAIN * now:
+                best = nearer
         if best is not None and np.max(np.abs(best - q)) > 1e-3:
             self._st.recovery[:] = best
             self._st.memory[M_RECOVERING] = 1.0
@@ -951,11 +994,51 @@ class Controller:
             self._search_wait = min(max(1, 2 * self._search_wait), _SEARCH_WAIT_MAX)
             self._search_skip = self._search_wait
 
-    def _weighted_error(self, q: FloatArray, target: FloatArray) -> float:
-        """The squared task-weighted pose error ``|Wx e|^2`` of ``q`` at ``target`` (base frame)."""
-        T = self.robot.fk(q)
-        e = np.concatenate([target[:3, 3] - T[:3, 3], so3_log(target[:3, :3] @ T[:3, :3].T)])
-        return float(np.sum((self._pr.wx * e) ** 2))
+    def _search_poses(
+        self, target: FloatArray, q: FloatArray, mask: FloatArray, tool: bool
+    ) -> list[FloatArray]:
+        """The full poses the recovery's IK solves for, :data:`_RECOVERY_ATTEMPTS` of them (or none).
+
+        The full task: the command itself (each solve with other restarts). One rotation axis free:
+        the command turned about that axis (in the task's frame) by the turn nearest the arm's own,
+        then by equal steps round the circle. The rotation free: the command's position with the
+        arm's orientation, then with that orientation turned at random (seeded). A task with a
+        position row free, two rotation rows free, or of another link than the chain's tip (the IK
+        solves for the tip) gets no search.
+        """
+        if self._frames is not self.robot._frames or not np.all(mask[:3] > 0.0):
+            return []
+        free = [i for i in range(3) if not mask[3 + i] > 0.0]
+        count = _RECOVERY_ATTEMPTS
+        if not free:
+            return [target] * count
+        R = self.robot.fk(q)[:3, :3]
+        Rs = target[:3, :3]
+        poses = []
+        if len(free) == 1:
+            a = free[0]
+            b, c = (a + 1) % 3, (a + 2) % 3
+            M = Rs.T @ R if tool else R @ Rs.T  # a turn about axis a, for a pose of the family
+            nearest = math.atan2(M[c, b] - M[b, c], M[b, b] + M[c, c])
+            for j in range(count):
+                turn = np.zeros(3)
+                turn[a] = nearest + 2.0 * math.pi * j / count
+                pose = target.copy()
+                pose[:3, :3] = Rs @ so3_exp(turn) if tool else so3_exp(turn) @ Rs
+                poses.append(pose)
+            return poses
+        if len(free) == 3:
+            rng = np.random.default_rng(self.recoveries)
+            for j in range(count):
+                pose = target.copy()
+                if j == 0:
+                    pose[:3, :3] = R
+                else:
+                    axis = rng.normal(size=3)
+                    pose[:3, :3] = R @ so3_exp(rng.uniform(0.0, math.pi) * axis / np.linalg.norm(axis))
+                poses.append(pose)
+            return poses
+        return []
 
     def _coerce(self, target: npt.ArrayLike) -> FloatArray:
         try:
