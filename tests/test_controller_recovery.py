@@ -106,8 +106,10 @@ def test_a_controller_is_ready_to_step_when_built():
         "from robustik.controller.step import control_cycle\n"
         "from robustik.ik import _ik_single\n"
         "assert not control_cycle.signatures and not _ik_single.signatures\n"
+        "import threading\n"
         "Controller(robots.puma560())\n"
         "assert control_cycle.signatures and _ik_single.signatures\n"
+        "assert any(t.name.startswith('robustik-recovery') for t in threading.enumerate())\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
 
@@ -162,3 +164,47 @@ def test_a_masked_task_stuck_at_a_limit_recovers_to_its_command(task, start, mon
     monkeypatch.setattr(core.Controller, "_search_poses", lambda *args: [])
     pos, rot = end_error()
     assert pos > 0.01 and rot > 0.1
+
+
+def test_the_search_runs_beside_the_loop_and_its_timing_changes_nothing(so101_hard, monkeypatch):
+    # The search runs in a worker thread and its result is applied a fixed number of cycles after
+    # it started: a search that takes 40 ms longer (the cycle waits for it) gives the same motion,
+    # bit for bit, and the arm starts towards the new configuration at that cycle.
+    import time
+
+    from robustik.controller import RECOVERING
+
+    robot, case = so101_hard
+
+    def run():
+        ctrl = Controller(robot)
+        ctrl.reset(case.q0)
+        Q, started = [], []
+        for T in case.targets:
+            before = ctrl.recoveries
+            Q.append(ctrl.step(T))
+            if ctrl.recoveries > before:
+                started.append(len(Q) - 1)
+        return np.array(Q), started, ctrl
+
+    Q, started, _ = run()
+    assert started, "the hard run searched"
+    search = core.Controller._search
+
+    def slow(self, *args):
+        time.sleep(0.04)
+        return search(self, *args)
+
+    monkeypatch.setattr(core.Controller, "_search", slow)
+    Q_slow, started_slow, _ = run()
+    assert started_slow == started
+    np.testing.assert_array_equal(Q_slow, Q)
+    # The first search moved the arm: its recovery steps begin the configured number of cycles on.
+    ctrl2 = Controller(robot)
+    ctrl2.reset(case.q0)
+    flags = []
+    for T in case.targets[: started[0] + ctrl2._search_cycles + 2]:
+        ctrl2.step(T)
+        flags.append(bool(ctrl2.flags & RECOVERING))
+    # Started after cycle k's step, applied after cycle k + cycles' step: the next one moves.
+    assert flags.index(True) == started[0] + ctrl2._search_cycles + 1

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Literal, cast
 
@@ -102,6 +103,11 @@ _RECOVERY_GAIN = 0.25
 # back off (the windows skipped double after each search that found nothing, up to the last value).
 _SEARCH_SAME = (1e-3, 1e-2)
 _SEARCH_WAIT_MAX = 64
+# [s] A recovery search runs beside the control loop (a worker thread: the IK releases the GIL); its
+# result is applied this long after it started, whenever the search ends (the cycle then waits for
+# it if it is late), so that the motion does not depend on the machine's timing.
+_SEARCH_DELAY = 0.01
+_SEARCHER: list[ThreadPoolExecutor] = []  # the worker, made on first use and shared
 # [m, rad] A recovery solution within these of the command in the task's rows reaches it.
 _REACHED = (1e-5, 1e-5)
 
@@ -557,6 +563,10 @@ class Controller:
         self._searched: FloatArray | None = None  # the command of the last recovery search
         self._search_wait = 0  # stuck windows to wait after the next search that finds nothing / 2
         self._search_skip = 0  # stuck windows still to skip before searching again for it
+        # The search under way: its future, the cycles left before its result is applied, and
+        # the task's mask it searched with.
+        self._pending: tuple[Future[FloatArray | None], int, FloatArray] | None = None
+        self._search_cycles = max(1, math.ceil(_SEARCH_DELAY * self.rate_hz - 1e-9))
         s[kernel.S_RATE] = self.rate_hz
         s[kernel.S_TASK_FRAME] = 1.0 if task_frame == "tool" else 0.0
         self._command = np.eye(4)  # the commanded pose of step_twist and the clutch
@@ -627,6 +637,7 @@ class Controller:
         self._mask_overridden = False
         self._engaged, self._anchor, self._reanchor = True, None, False
         self._searched, self._search_wait, self._search_skip = None, 0, 0
+        self._pending = None
         self._ready = True
 
     def _joint_vector(self, value: npt.ArrayLike, name: str) -> FloatArray:
@@ -742,7 +753,9 @@ class Controller:
                 self._pr.mask[:] = self.task_mask
                 self._mask_overridden = False
             self._reject(-flags)
-        if flags & STUCK:
+        if self._pending is not None:
+            self._finish_search()
+        elif flags & STUCK:
             self._recover(Tt)
 
     @property
@@ -868,6 +881,7 @@ class Controller:
         self._st.q[:] = q
         self._st.memory[kernel.M_LEFT_ERROR] = 1.0  # the command may be off: split the correction
         self._st.memory[M_RECOVERING] = 0.0
+        self._pending = None  # a search from another configuration
         self._st.memory[kernel.M_JACOBIAN] = 0.0  # the last step's Jacobian is not of this q's step
 
     def hold(self) -> FloatArray:
@@ -879,6 +893,7 @@ class Controller:
         controlled frame's pose where the arm stops (:meth:`commanded_pose`).
         """
         self._require_ready()
+        self._pending = None  # the command becomes where the arm stops
         st, sc, pr = self._st, self._sc, self._pr
         step_bounds_into(st.q, st.dq, pr.lower, pr.upper, pr.max_step, pr.max_change, sc.lo, sc.hi)
         speed = np.abs(st.dq)
@@ -906,7 +921,7 @@ class Controller:
         return out
 
     def _warm_up(self) -> None:
-        """Load the compiled step (and the recovery's IK) now rather than in the first cycles.
+        """Load the compiled step (and the recovery's IK and worker) now rather than in the first cycles.
 
         The first call of a compiled function in a process loads it from the cache (tens of ms):
         done here, on copies of the buffers, it does not delay the first control cycle or the first
@@ -921,7 +936,13 @@ class Controller:
 
             if not getattr(_ik_single, "signatures", True):
                 q = np.clip(np.zeros(self.robot.n), self.robot.lower, self.robot.upper)
-                ik(self.robot, self.robot.fk(q), q0=q, seed=0, max_iter=1)
+                T = self.robot.fk(q)
+                ik(self.robot, T, q0=q, seed=0, max_iter=1)
+                _task_error(T, T, np.ones(6), False)  # (the rotations' compiled kernels)
+                so3_exp(np.zeros(3))
+            if not _SEARCHER:  # the search's worker thread, started now rather than by a search
+                _SEARCHER.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="robustik-recovery"))
+                _SEARCHER[0].submit(int).result()
 
     def _nearest_turn(self, solution: FloatArray, q: FloatArray) -> FloatArray:
         """``solution`` with each revolute joint turned by whole turns to be nearest ``q``, within limits."""
@@ -936,7 +957,7 @@ class Controller:
         return out
 
     def _recover(self, target: FloatArray) -> None:
-        """Look for configurations that reach the still command ``target``, or come nearer; move there.
+        """Start a search for configurations that reach the still command ``target``, or come nearer.
 
         A few position-IK solves from the current configuration with different random restarts, for
         the command itself or, for a task with rotations free, for poses of the command's family
@@ -944,13 +965,12 @@ class Controller:
         one the joints reach soonest (the largest ``|dq_i| / max_speed_i`` is least) wins. When none
         reaches it (a command out of reach, or one the restarts missed), the configuration of least
         weighted task error found wins if its squared error is at most :data:`_RECOVERY_GAIN` of
-        the current one: the arm leaves a local minimum of the error for a much lower one. Searches
-        for the same command back off: after one that moved nothing, the next waits one stuck
-        window, then 2, 4, ... up to :data:`_SEARCH_WAIT_MAX` (a search costs milliseconds; a held
-        command out of reach would otherwise cost one every window).
+        the current one: the arm leaves a local minimum of the error for a much lower one. The
+        search runs in a worker thread; :meth:`_finish_search` applies its result
+        :data:`_SEARCH_DELAY` later. Searches for the same command back off: after one that moved
+        nothing, the next waits one stuck window, then 2, 4, ... up to :data:`_SEARCH_WAIT_MAX` (a
+        held command out of reach would otherwise cost one every window).
         """
-        from robustik.ik import ik
-
         mask = self._pr.mask.copy()
         tool = self.task_frame == "tool"
         if self._searched is not None and _same_command(self._searched, target, mask, tool):
@@ -963,13 +983,61 @@ class Controller:
         poses = self._search_poses(target, q, mask, tool)
         if not poses:
             return
+        seed = _RECOVERY_ATTEMPTS * self.recoveries
+        self.recoveries += 1
+        self._searched = target.copy()
+        if not _SEARCHER:
+            _SEARCHER.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="robustik-recovery"))
+        future = _SEARCHER[0].submit(self._search, target.copy(), q, poses, mask, tool, seed)
+        self._pending = (future, self._search_cycles, mask)
+
+    def _finish_search(self) -> None:
+        """Count down the search under way; at its cycle, move to what it found (waiting if need be)."""
+        if self._pending is None:
+            return
+        future, left, mask = self._pending
+        if left > 1:
+            self._pending = (future, left - 1, mask)
+            return
+        self._pending = None
+        best = future.result()
+        st = self._st
+        tool = self.task_frame == "tool"
+        same = (
+            self._searched is not None
+            and np.array_equal(mask, self._pr.mask)
+            and _same_command(self._searched, st.command, mask, tool)
+        )
+        if best is not None and same and st.memory[M_RECOVERING] == 0.0:
+            st.recovery[:] = best
+            st.memory[M_RECOVERING] = 1.0
+            self._search_wait = self._search_skip = 0
+        else:
+            self._search_wait = min(max(1, 2 * self._search_wait), _SEARCH_WAIT_MAX)
+            self._search_skip = self._search_wait
+
+    def _search(
+        self,
+        target: FloatArray,
+        q: FloatArray,
+        poses: list[FloatArray],
+        mask: FloatArray,
+        tool: bool,
+        seed: int,
+    ) -> FloatArray | None:
+        """The recovery's search (:meth:`_recover`) on inputs of its own; where to go, or None.
+
+        Runs in the worker thread: it reads only ``robot``, the limits and the task weights, which
+        do not change.
+        """
+        from robustik.ik import ik
+
         secondary: Literal["q0", "none"] = "q0" if self.robot.n > 6 else "none"  # near q on the self-motion
         wk = mask * self._pr.wx
         best, soonest = None, math.inf
         nearer, least = None, math.inf
         for attempt, pose in enumerate(poses):
-            seed = _RECOVERY_ATTEMPTS * self.recoveries + attempt
-            result = ik(self.robot, pose, q0=q, seed=seed, max_iter=400, secondary=secondary)
+            result = ik(self.robot, pose, q0=q, seed=seed + attempt, max_iter=400, secondary=secondary)
             candidate = self._nearest_turn(result.q, q)
             e = _task_error(self.robot.fk(candidate), target, mask, tool)
             if np.linalg.norm(e[:3]) <= _REACHED[0] and np.linalg.norm(e[3:]) <= _REACHED[1]:
@@ -980,19 +1048,13 @@ class Controller:
                 cost = float(np.sum((wk * e) ** 2))
                 if cost < least:
                     nearer, least = candidate, cost
-        self.recoveries += 1
-        self._searched = target.copy()
         if best is None and nearer is not None:
             now = float(np.sum((wk * _task_error(self.robot.fk(q), target, mask, tool)) ** 2))
             if least <= _RECOVERY_GAIN * now:
                 best = nearer
         if best is not None and np.max(np.abs(best - q)) > 1e-3:
-            self._st.recovery[:] = best
-            self._st.memory[M_RECOVERING] = 1.0
-            self._search_wait = self._search_skip = 0
-        else:
-            self._search_wait = min(max(1, 2 * self._search_wait), _SEARCH_WAIT_MAX)
-            self._search_skip = self._search_wait
+            return best
+        return None
 
     def _search_poses(
         self, target: FloatArray, q: FloatArray, mask: FloatArray, tool: bool
