@@ -988,7 +988,8 @@ class Controller:
         self._searched = target.copy()
         if not _SEARCHER:
             _SEARCHER.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="robustik-recovery"))
-        future = _SEARCHER[0].submit(self._search, target.copy(), q, poses, mask, tool, seed)
+        weights = mask * self._pr.wx
+        future = _SEARCHER[0].submit(self._search, target.copy(), q, poses, mask, weights, tool, seed)
         self._pending = (future, self._search_cycles, mask)
 
     def _finish_search(self) -> None:
@@ -1022,18 +1023,19 @@ class Controller:
         q: FloatArray,
         poses: list[FloatArray],
         mask: FloatArray,
+        wk: FloatArray,
         tool: bool,
         seed: int,
     ) -> FloatArray | None:
         """The recovery's search (:meth:`_recover`) on inputs of its own; where to go, or None.
 
-        Runs in the worker thread: it reads only ``robot``, the limits and the task weights, which
-        do not change.
+        ``wk`` (6,) the task's row weights (mask times the task weights). Runs in the worker
+        thread: besides its arguments it reads only ``robot`` and the speed limits, which do not
+        change.
         """
         from robustik.ik import ik
 
         secondary: Literal["q0", "none"] = "q0" if self.robot.n > 6 else "none"  # near q on the self-motion
-        wk = mask * self._pr.wx
         best, soonest = None, math.inf
         nearer, least = None, math.inf
         for attempt, pose in enumerate(poses):
