@@ -208,3 +208,21 @@ def test_the_search_runs_beside_the_loop_and_its_timing_changes_nothing(so101_ha
         flags.append(bool(ctrl2.flags & RECOVERING))
     # Started after cycle k's step, applied after cycle k + cycles' step: the next one moves.
     assert flags.index(True) == started[0] + ctrl2._search_cycles + 1
+
+
+def test_a_search_that_fails_leaves_the_loop_running(so101_hard, monkeypatch):
+    # A search that raises one of the project's errors (say, a pose its IK refuses) found nothing:
+    # the step goes on, as without the search.
+    from robustik import InvalidInput
+
+    robot, case = so101_hard
+
+    def refuse(self, *args):
+        raise InvalidInput("refused")
+
+    monkeypatch.setattr(core.Controller, "_search", refuse)
+    ctrl, Q = _run(robot, case)
+    assert ctrl.recoveries > 0
+    monkeypatch.setattr(core.Controller, "_search", lambda self, *args: None)
+    _, Q_none = _run(robot, case)
+    np.testing.assert_array_equal(Q, Q_none)

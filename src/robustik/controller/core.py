@@ -51,7 +51,7 @@ from robustik.controller.step import (
     control_cycle,
 )
 from robustik.controller.task import MESSAGES, NONFINITE_STATE, check_command
-from robustik.errors import InvalidInput, InvalidParameter
+from robustik.errors import InvalidInput, InvalidParameter, RobustikError
 from robustik.masks import MASK_RANGE, mask_is_valid
 from robustik.model import Robot
 from robustik.model.kinematics import chain_single
@@ -1001,7 +1001,10 @@ class Controller:
             self._pending = (future, left - 1, mask)
             return
         self._pending = None
-        best = future.result()
+        try:
+            best = future.result()
+        except RobustikError:  # a pose the IK refuses: the search found nothing, the loop goes on
+            best = None
         st = self._st
         tool = self.task_frame == "tool"
         same = (
