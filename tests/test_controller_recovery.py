@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -226,3 +227,29 @@ def test_a_search_that_fails_leaves_the_loop_running(so101_hard, monkeypatch):
     monkeypatch.setattr(core.Controller, "_search", lambda self, *args: None)
     _, Q_none = _run(robot, case)
     np.testing.assert_array_equal(Q, Q_none)
+
+
+def test_a_process_makes_a_worker_of_its_own(so101_hard, monkeypatch):
+    # A process forked after a controller was built has a copy of the worker's executor but no
+    # thread behind it (GNU OpenMP, which the compiled kernels may use, refuses to run after a fork,
+    # so this is what such a process would see): an executor recorded for another process is
+    # replaced, not waited on, and a search started by another process is dropped.
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    robot, case = so101_hard
+    ctrl, Q = _run(robot, case)
+    dead = ThreadPoolExecutor(max_workers=1)
+    dead.shutdown()
+    monkeypatch.setattr(core, "_SEARCHER", [(-1, dead)])
+    ctrl2, Q2 = _run(robot, case)
+    assert ctrl2.recoveries == ctrl.recoveries > 0
+    np.testing.assert_array_equal(Q2, Q)
+    assert core._SEARCHER[0][1] is not dead
+    # A search of another process never ends here; waited on, this one fails the step after 2 s.
+    never: Future = Future()
+    timer = threading.Timer(2.0, never.set_exception, (RuntimeError("waited on another process"),))
+    timer.start()
+    ctrl2._pending = (never, 1, ctrl2._pr.mask.copy(), -1)
+    ctrl2.step(case.targets[-1])
+    assert ctrl2._pending is None
+    timer.cancel()

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Literal, cast
@@ -107,7 +108,9 @@ _SEARCH_WAIT_MAX = 64
 # result is applied this long after it started, whenever the search ends (the cycle then waits for
 # it if it is late), so that the motion does not depend on the machine's timing.
 _SEARCH_DELAY = 0.01
-_SEARCHER: list[ThreadPoolExecutor] = []  # the worker, made on first use and shared
+# The worker, made on first use and shared, with the process it belongs to: a process forked from
+# this one has no worker thread (only its copy of the executor) and makes its own.
+_SEARCHER: list[tuple[int, ThreadPoolExecutor]] = []
 # [m, rad] A recovery solution within these of the command in the task's rows reaches it.
 _REACHED = (1e-5, 1e-5)
 
@@ -296,6 +299,14 @@ def _task_error(T: FloatArray, target: FloatArray, mask: FloatArray, tool: bool)
                 e[3 + (a + 1) % 3] = math.pi
     e[~(mask > 0.0)] = 0.0
     return e
+
+
+def _searcher() -> ThreadPoolExecutor:
+    """The recovery searches' worker thread of this process (made on first use)."""
+    pid = os.getpid()
+    if not _SEARCHER or _SEARCHER[0][0] != pid:
+        _SEARCHER[:] = [(pid, ThreadPoolExecutor(max_workers=1, thread_name_prefix="robustik-recovery"))]
+    return _SEARCHER[0][1]
 
 
 def _same_command(a: FloatArray, b: FloatArray, mask: FloatArray, tool: bool) -> bool:
@@ -563,9 +574,9 @@ class Controller:
         self._searched: FloatArray | None = None  # the command of the last recovery search
         self._search_wait = 0  # stuck windows to wait after the next search that finds nothing / 2
         self._search_skip = 0  # stuck windows still to skip before searching again for it
-        # The search under way: its future, the cycles left before its result is applied, and
-        # the task's mask it searched with.
-        self._pending: tuple[Future[FloatArray | None], int, FloatArray] | None = None
+        # The search under way: its future, the cycles left before its result is applied, the
+        # task's mask it searched with, and the process that started it.
+        self._pending: tuple[Future[FloatArray | None], int, FloatArray, int] | None = None
         self._search_cycles = max(1, math.ceil(_SEARCH_DELAY * self.rate_hz - 1e-9))
         s[kernel.S_RATE] = self.rate_hz
         s[kernel.S_TASK_FRAME] = 1.0 if task_frame == "tool" else 0.0
@@ -940,9 +951,7 @@ class Controller:
                 ik(self.robot, T, q0=q, seed=0, max_iter=1)
                 _task_error(T, T, np.ones(6), False)  # (the rotations' compiled kernels)
                 so3_exp(np.zeros(3))
-            if not _SEARCHER:  # the search's worker thread, started now rather than by a search
-                _SEARCHER.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="robustik-recovery"))
-                _SEARCHER[0].submit(int).result()
+            _searcher().submit(int).result()  # the worker thread, started now rather than by a search
 
     def _nearest_turn(self, solution: FloatArray, q: FloatArray) -> FloatArray:
         """``solution`` with each revolute joint turned by whole turns to be nearest ``q``, within limits."""
@@ -986,25 +995,25 @@ class Controller:
         seed = _RECOVERY_ATTEMPTS * self.recoveries
         self.recoveries += 1
         self._searched = target.copy()
-        if not _SEARCHER:
-            _SEARCHER.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="robustik-recovery"))
         weights = mask * self._pr.wx
-        future = _SEARCHER[0].submit(self._search, target.copy(), q, poses, mask, weights, tool, seed)
-        self._pending = (future, self._search_cycles, mask)
+        future = _searcher().submit(self._search, target.copy(), q, poses, mask, weights, tool, seed)
+        self._pending = (future, self._search_cycles, mask, os.getpid())
 
     def _finish_search(self) -> None:
         """Count down the search under way; at its cycle, move to what it found (waiting if need be)."""
         if self._pending is None:
             return
-        future, left, mask = self._pending
+        future, left, mask, pid = self._pending
         if left > 1:
-            self._pending = (future, left - 1, mask)
+            self._pending = (future, left - 1, mask, pid)
             return
         self._pending = None
-        try:
-            best = future.result()
-        except RobustikError:  # a pose the IK refuses: the search found nothing, the loop goes on
-            best = None
+        best = None
+        if pid == os.getpid():  # (a search of the process this one was forked from never ends here)
+            try:
+                best = future.result()
+            except RobustikError:  # a pose the IK refuses: the search found nothing, the loop goes on
+                best = None
         st = self._st
         tool = self.task_frame == "tool"
         same = (
