@@ -19,7 +19,7 @@ from scipy.optimize import least_squares
 import robustik.controller.core as core
 from robustik import Controller, robots
 from robustik.sim.tracking import exact_paths, hard_run
-from robustik.spatial import so3_log
+from robustik.spatial import so3_exp, so3_log
 
 
 @pytest.fixture(scope="module")
@@ -116,30 +116,31 @@ def test_a_controller_is_ready_to_step_when_built():
 
 
 @pytest.mark.parametrize(
-    ("mask", "frame"),
+    ("mask", "frame", "change", "same"),
     [
-        ((1, 1, 1, 1, 1, 1), "base"),
-        ((1, 1, 1, 1, 1, 0), "tool"),
-        ((1, 1, 1, 0, 1, 1), "base"),
-        ((1, 1, 1, 0, 0, 0), "base"),
-        ((1, 0.5, 2, 1, 1, 1), "tool"),
+        ((1, 1, 1, 1, 1, 0), "tool", "roll", True),  # a turn about the free axis is the same command
+        ((1, 1, 1, 1, 1, 0), "tool", "tilt", False),
+        ((1, 1, 1, 0, 0, 0), "base", "tilt", True),  # the rotation is free
+        ((1, 1, 1, 0, 0, 0), "base", "shift", False),
+        ((1, 1, 1, 1, 1, 1), "base", "roll", False),
+        ((1, 1, 1, 1, 1, 1), "base", "small", True),
     ],
 )
-def test_the_recovery_measures_the_task_error_as_the_step_does(mask, frame):
-    # The recovery's error in the task's rows (numpy) against the compiled step's record of it.
+def test_a_search_backs_off_for_the_same_command_in_the_task_rows(mask, frame, change, same):
+    # The commands the back-off counts as one: equal in the task's rows within 1 mm and 0.01 rad.
     robot = robots.puma560()
-    mask = np.array(mask, dtype=float)
-    rng = np.random.default_rng(3)
-    for _ in range(20):
-        q = rng.uniform(robot.lower * 0.8, robot.upper * 0.8)
-        target = robot.fk(q + rng.normal(scale=0.5, size=robot.n))
-        ctrl = Controller(robot, task_mask=mask, task_frame=frame)
-        ctrl.reset(q)
-        ctrl.step(target)
-        expected = ctrl.last.task_error
-        np.testing.assert_allclose(
-            core._task_error(robot.fk(q), target, mask, frame == "tool"), expected, atol=1e-12
-        )
+    T = robot.fk(np.radians([10, 30, -60, 10, 45, 10]))
+    other = T.copy()
+    if change == "roll":  # 0.5 rad about the tool's own z axis
+        other[:3, :3] = T[:3, :3] @ so3_exp(np.array([0.0, 0.0, 0.5]))
+    elif change == "tilt":  # 0.05 rad about the tool's x axis
+        other[:3, :3] = T[:3, :3] @ so3_exp(np.array([0.05, 0.0, 0.0]))
+    elif change == "shift":
+        other[:3, 3] += [0.002, 0.0, 0.0]
+    else:  # 0.5 mm and 5 mrad
+        other[:3, 3] += [0.0005, 0.0, 0.0]
+        other[:3, :3] = so3_exp(np.array([0.0, 0.005, 0.0])) @ T[:3, :3]
+    assert core._same_command(T, other, np.array(mask, dtype=float), frame == "tool") is same
 
 
 @pytest.mark.parametrize(("task", "start"), [("axis", 0), ("axis", 3)])

@@ -51,13 +51,19 @@ from robustik.controller.step import (
     TASK_BOUNDED,
     control_cycle,
 )
-from robustik.controller.task import MESSAGES, NONFINITE_STATE, check_command
+from robustik.controller.task import (
+    MESSAGES,
+    NONFINITE_STATE,
+    check_command,
+    free_axis_error_into,
+    to_task_frame_into,
+)
 from robustik.errors import InvalidInput, InvalidParameter, RobustikError
 from robustik.masks import MASK_RANGE, mask_is_valid
 from robustik.model import Robot
 from robustik.model.kinematics import chain_single
 from robustik.schemes import Paper, Scheme, SingularValues
-from robustik.spatial import FloatArray, orthonormalized, se3_exp, so3_exp, so3_log
+from robustik.spatial import FloatArray, orthonormalized, pose_error_into, se3_exp, so3_exp
 
 __all__ = [
     "ACCEL_LIMITED",
@@ -269,36 +275,22 @@ def _task_mask(value: npt.ArrayLike, error: type[Exception]) -> FloatArray:
 
 
 def _task_error(T: FloatArray, target: FloatArray, mask: FloatArray, tool: bool) -> FloatArray:
-    """The (6,) error of the pose ``T`` at ``target`` in a task's rows, as the controller's step has it.
+    """The (6,) error of the pose ``T`` at ``target`` in a task's rows, by the step's own stages.
 
-    ``[p* - p; log(R* R^T)]``, turned into the tool frame by ``R^T`` when ``tool``, its inactive rows
-    0, and with one rotation axis free the swing error (the least rotation that brings the free axis
-    onto the command's, perpendicular to it) instead of the rotation rows
-    (:func:`robustik.controller.task.free_axis_error_into`).
+    ``[p* - p; log(R* R^T)]`` in the task's frame, its inactive rows 0, with one rotation axis free
+    the swing error instead of the rotation rows (:mod:`robustik.controller.task`).
     """
-    R, Rs = T[:3, :3], target[:3, :3]
-    e = np.concatenate([target[:3, 3] - T[:3, 3], so3_log(Rs @ R.T)])
-    if tool:
-        e = np.concatenate([R.T @ e[:3], R.T @ e[3:]])
-    free = [i for i in range(3) if not mask[3 + i] > 0.0]
-    if len(free) == 1:
-        a = free[0]
-        unit = np.zeros(3)
-        unit[a] = 1.0
-        if tool:  # the tool's axis a against the command's, in the tool frame
-            w, c = np.cross(unit, R.T @ Rs[:, a]), float(R[:, a] @ Rs[:, a])
-        else:  # the base axis a in the tool's frame against the command's
-            w, c = np.cross(R @ Rs[a, :], unit), float(R[a, :] @ Rs[a, :])
-        sn = float(np.linalg.norm(w))
-        angle = math.atan2(sn, c)
-        if sn > 1e-300:
-            e[3:] = angle * w / sn
-        else:
-            e[3:] = 0.0
-            if c < 0.0:
-                e[3 + (a + 1) % 3] = math.pi
-    e[~(mask > 0.0)] = 0.0
+    e = np.empty(6)
+    pose_error_into(target, T, e)
+    to_task_frame_into(T, tool, mask, e, e)
+    free_axis_error_into(T, target, tool, mask, e)
     return e
+
+
+def _same_command(a: FloatArray, b: FloatArray, mask: FloatArray, tool: bool) -> bool:
+    """Whether the commands ``a`` and ``b`` are within :data:`_SEARCH_SAME` in the task's rows."""
+    e = _task_error(a, b, mask, tool)
+    return bool(np.linalg.norm(e[:3]) <= _SEARCH_SAME[0] and np.linalg.norm(e[3:]) <= _SEARCH_SAME[1])
 
 
 def _searcher() -> ThreadPoolExecutor:
@@ -307,12 +299,6 @@ def _searcher() -> ThreadPoolExecutor:
     if not _SEARCHER or _SEARCHER[0][0] != pid:
         _SEARCHER[:] = [(pid, ThreadPoolExecutor(max_workers=1, thread_name_prefix="robustik-recovery"))]
     return _SEARCHER[0][1]
-
-
-def _same_command(a: FloatArray, b: FloatArray, mask: FloatArray, tool: bool) -> bool:
-    """Whether the commands ``a`` and ``b`` are within :data:`_SEARCH_SAME` in the task's rows."""
-    e = _task_error(a, b, mask, tool)
-    return bool(np.linalg.norm(e[:3]) <= _SEARCH_SAME[0] and np.linalg.norm(e[3:]) <= _SEARCH_SAME[1])
 
 
 def _joint_values(value: npt.ArrayLike, n: int, what: str) -> FloatArray:
@@ -949,7 +935,7 @@ class Controller:
                 q = np.clip(np.zeros(self.robot.n), self.robot.lower, self.robot.upper)
                 T = self.robot.fk(q)
                 ik(self.robot, T, q0=q, seed=0, max_iter=1)
-                _task_error(T, T, np.ones(6), False)  # (the rotations' compiled kernels)
+                _task_error(T, T, np.ones(6), False)  # (the error's compiled stages, and the turns')
                 so3_exp(np.zeros(3))
             _searcher().submit(int).result()  # the worker thread, started now rather than by a search
 
