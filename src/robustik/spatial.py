@@ -285,7 +285,7 @@ def so3_exp(rotvec: npt.ArrayLike) -> FloatArray:
         R = np.eye(3) + K + 0.5 * K @ K
     else:
         R = np.eye(3) + math.sin(theta) / theta * K + (1 - math.cos(theta)) / theta**2 * K @ K
-    return R
+    return np.asarray(R, dtype=np.float64)
 
 
 def se3_exp(twist: npt.ArrayLike) -> FloatArray:

@@ -27,9 +27,10 @@ from __future__ import annotations
 import math
 import numbers
 import os
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Literal, cast
+from typing import Any, Literal, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -291,6 +292,26 @@ def _same_command(a: FloatArray, b: FloatArray, mask: FloatArray, tool: bool) ->
     """Whether the commands ``a`` and ``b`` are within :data:`_SEARCH_SAME` in the task's rows."""
     e = _task_error(a, b, mask, tool)
     return bool(np.linalg.norm(e[:3]) <= _SEARCH_SAME[0] and np.linalg.norm(e[3:]) <= _SEARCH_SAME[1])
+
+
+def _compiled_step(frames: FloatArray, buffers: tuple[npt.NDArray[np.generic], ...]) -> Callable[..., int]:
+    """The compiled step for these argument types, called without numba's dispatch (or the dispatcher).
+
+    A numba dispatcher finds the compiled version for its arguments' types on every call (about
+    0.4 us of a 5 us step, with eight arrays). The controller's arguments never change type: its
+    buffers are its own, and a command is checked to be a C-contiguous (4, 4) float64 array before
+    the call (read-only or not: the step only reads it). So the version compiled for them (by
+    :meth:`Controller._warm_up`) is called directly; where numba does not expose it, the dispatcher.
+    """
+    try:
+        import numba
+
+        typeof = cast("Callable[[object], object]", numba.typeof)
+        key = tuple(typeof(a) for a in (frames, np.eye(4), *buffers))
+        entry: Callable[..., int] = cast(Any, control_cycle).overloads[key].entry_point
+    except (AttributeError, KeyError, TypeError):  # pragma: no cover - another numba
+        return cast("Callable[..., int]", control_cycle)
+    return entry
 
 
 def _searcher() -> ThreadPoolExecutor:
@@ -576,6 +597,9 @@ class Controller:
         self._pr = pr
         self._ready = False
         self._warm_up()
+        # The compiled step's arguments after the command, and the step itself (see _compiled_step).
+        self._buffers = (self._state, self._scratch, self._iscratch, self._params, *self._kernel)
+        self._control_cycle = _compiled_step(self._frames, self._buffers)
 
     @classmethod
     def literal(
@@ -715,11 +739,15 @@ class Controller:
                 float64 array of shape (n,).
         """
         n = self.robot.n
-        for name, buf in (("out", out), ("velocity", velocity)):
-            if buf is not None and not (
-                type(buf) is np.ndarray and buf.dtype is _F64 and buf.shape == (n,) and buf.flags.writeable
-            ):
-                raise InvalidInput(f"{name} must be a writable float64 array of shape ({n},)")
+        if not (type(out) is np.ndarray and out.dtype is _F64 and out.shape == (n,) and out.flags.writeable):
+            raise InvalidInput(f"out must be a writable float64 array of shape ({n},)")
+        if velocity is not None and not (
+            type(velocity) is np.ndarray
+            and velocity.dtype is _F64
+            and velocity.shape == (n,)
+            and velocity.flags.writeable
+        ):
+            raise InvalidInput(f"velocity must be a writable float64 array of shape ({n},)")
         self._cycle(target_pose, mask)
         np.copyto(out, self._st.q)
         if velocity is not None:
@@ -742,9 +770,7 @@ class Controller:
             self._mask_overridden = False
         if self._callables:
             self.scheme.set_callable_distances(self._st.q)  # type: ignore[attr-defined]
-        flags = control_cycle(
-            self._frames, Tt, self._state, self._scratch, self._iscratch, self._params, *self._kernel
-        )
+        flags = self._control_cycle(self._frames, Tt, *self._buffers)
         if flags < 0:
             if mask is not None:  # a rejected command changes nothing
                 self._pr.mask[:] = self.task_mask
@@ -926,7 +952,7 @@ class Controller:
         """
         if not getattr(control_cycle, "signatures", True):  # (a numba dispatcher: its loaded types)
             buffers = (self._state, self._scratch, self._iscratch, self._params, *self._kernel)
-            copies = [np.copy(b) for b in buffers]
+            copies: list[Any] = [np.copy(b) for b in buffers]
             control_cycle(self._frames, np.eye(4), *copies)
         if self._frames is self.robot._frames and self.recovery_time is not None:
             from robustik.ik import _ik_single, ik

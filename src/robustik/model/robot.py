@@ -587,6 +587,7 @@ class Robot:
             ``(origins, axes)``, each (..., n, 3).
         """
         qa = self._check_q(q)
+        A: FloatArray
         if qa.ndim == 1:
             T = np.empty((4, 4))
             A = np.empty((self.n, 6))

@@ -147,7 +147,7 @@ class Scenario:
 def minimum_jerk(count: int) -> FloatArray:
     """(count,) the minimum-jerk profile 10 s^3 - 15 s^4 + 6 s^5 at s = 1/count ... 1."""
     s = (np.arange(count) + 1.0) / count
-    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+    return np.asarray(s * s * s * (10.0 - 15.0 * s + 6.0 * s * s), dtype=np.float64)
 
 
 def interpolate_poses(T0: FloatArray, T1: FloatArray, s: FloatArray) -> FloatArray:

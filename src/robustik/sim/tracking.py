@@ -291,7 +291,7 @@ def _name_seed(text: str) -> int:
 def _smooth(count: int) -> FloatArray:
     """(count,) the minimum-jerk profile at 1/count ... 1."""
     s = (np.arange(count) + 1.0) / count
-    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+    return np.asarray(s * s * s * (10.0 - 15.0 * s + 6.0 * s * s), dtype=np.float64)
 
 
 def hard_run(
