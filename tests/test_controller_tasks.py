@@ -408,6 +408,27 @@ def test_step_into_matches_step_and_gives_the_velocity(ur5):
             b.step_into(T0, bad)
 
 
+def test_the_direct_call_of_the_compiled_step_matches_numbas_dispatch(ur5):
+    """The controller calls its compiled step's entry point; numba's dispatcher is the reference."""
+    from robustik.controller.step import control_cycle
+
+    a, b = Controller(ur5), Controller(ur5)
+    assert a._control_cycle is not control_cycle  # (else this test compares the dispatcher with itself)
+    b._control_cycle = control_cycle
+    a.reset(Q_UR5)
+    b.reset(Q_UR5)
+    T0 = ur5.fk(Q_UR5)
+    for i in range(60):
+        T = T0 @ se3_exp(4e-3 * i * np.array([1, 0, -1, 0, 1, 0.5]))
+        if i % 2:
+            T.flags.writeable = False  # a read-only command: the step only reads it
+        np.testing.assert_array_equal(a.step(T), b.step(T))
+        np.testing.assert_array_equal(a.state().dq_requested, b.state().dq_requested)
+    with pytest.raises(InvalidInput):
+        a.step(np.asfortranarray(T0 + 1.0))  # still checked before the call: not a rigid transform
+    np.testing.assert_array_equal(a.q, b.q)
+
+
 def _locked(robot, j):
     """``robot`` with joint j fixed at 0 (its origin folded into the next joint's)."""
     import dataclasses
