@@ -429,6 +429,20 @@ def test_the_direct_call_of_the_compiled_step_matches_numbas_dispatch(ur5):
     np.testing.assert_array_equal(a.q, b.q)
 
 
+def test_a_controller_is_neither_copied_nor_pickled(ur5):
+    """A copy would hold its state's views apart from its buffers (before: it stepped without moving)."""
+    import copy
+    import pickle
+
+    c = Controller(ur5)
+    c.reset(Q_UR5)
+    for attempt in (pickle.dumps, copy.copy, copy.deepcopy):
+        with pytest.raises(TypeError, match="cannot be copied or pickled"):
+            attempt(c)
+    q = c.step(ur5.fk(Q_UR5 + 0.01))  # the controller itself is untouched
+    assert np.max(np.abs(q - Q_UR5)) > 0.0
+
+
 def _locked(robot, j):
     """``robot`` with joint j fixed at 0 (its origin folded into the next joint's)."""
     import dataclasses

@@ -30,7 +30,7 @@ import os
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Literal, cast
+from typing import Any, Literal, NoReturn, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -596,10 +596,19 @@ class Controller:
         self._sc: kernel.Scratch = kernel.scratch_views(self._scratch, n)
         self._pr = pr
         self._ready = False
-        self._warm_up()
         # The compiled step's arguments after the command, and the step itself (see _compiled_step).
         self._buffers = (self._state, self._scratch, self._iscratch, self._params, *self._kernel)
+        self._warm_up()
         self._control_cycle = _compiled_step(self._frames, self._buffers)
+
+    def __reduce_ex__(self, protocol: object) -> NoReturn:
+        """A controller is not copied or pickled: build a new one with the same arguments.
+
+        Its named state and scratch are views of its buffers, and those of its scheme; a copy (pickle,
+        ``copy.copy``, ``copy.deepcopy``) would hold the views apart from the buffers the compiled step
+        writes, and step without moving.
+        """
+        raise TypeError("a Controller cannot be copied or pickled: build a new one (Controller(robot, ...))")
 
     @classmethod
     def literal(
@@ -951,8 +960,7 @@ class Controller:
         recovery of a real-time loop.
         """
         if not getattr(control_cycle, "signatures", True):  # (a numba dispatcher: its loaded types)
-            buffers = (self._state, self._scratch, self._iscratch, self._params, *self._kernel)
-            copies: list[Any] = [np.copy(b) for b in buffers]
+            copies: list[Any] = [np.copy(b) for b in self._buffers]
             control_cycle(self._frames, np.eye(4), *copies)
         if self._frames is self.robot._frames and self.recovery_time is not None:
             from robustik.ik import _ik_single, ik
