@@ -299,8 +299,9 @@ def _compiled_step(frames: FloatArray, buffers: tuple[npt.NDArray[np.generic], .
 
     A numba dispatcher finds the compiled version for its arguments' types on every call (about
     0.4 us of a 5 us step, with eight arrays). The controller's arguments never change type: its
-    buffers are its own, and a command is checked to be a C-contiguous (4, 4) float64 array before
-    the call (read-only or not: the step only reads it). So the version compiled for them (by
+    buffers are its own, and a command reaches the call only as a C-contiguous 2-d float64 array
+    (anything else is converted first; the step itself refuses a shape other than (4, 4), and only
+    reads the command, so a read-only one is as good). So the version compiled for them (by
     :meth:`Controller._warm_up`) is called directly; where numba does not expose it, the dispatcher.
     """
     try:
