@@ -188,6 +188,27 @@ def test_a_mask_per_command_applies_to_that_command_only(ur5):
     np.testing.assert_array_equal(ctrl.last.task_mask, np.ones(6))
 
 
+def test_the_singular_values_follow_a_mask_that_changes_from_command_to_command(ur5):
+    """The conditioning scheme's singular values are those of the rows in the task at each step,
+    also after a command with fewer rows (a regression: the SVD's warm start read its vectors
+    from where a task of another size had left them, and stayed wrong)."""
+    from robustik.schemes import SingularValues
+
+    scheme = SingularValues.conditioning(ur5)
+    ctrl = Controller(ur5, scheme)
+    ctrl.reset(Q_UR5)
+    T0 = ur5.fk(Q_UR5)
+    masks = [None] * 5 + [POSITION] * 5 + [None] * 5 + [[1, 1, 1, 1, 1, 0]] * 5 + [None] * 5
+    for i, mask in enumerate(masks):
+        q = ctrl.state().q.copy()
+        T = T0 @ se3_exp(0.02 * np.sin(0.3 * i) * np.array([1, -1, 0.5, 2, 1, -1]))
+        ctrl.step(T, mask=mask)
+        rows = np.flatnonzero(np.ones(6) if mask is None else mask)
+        expected = np.linalg.svd((scheme.wx[:, None] * ur5.jacobian(q))[rows], compute_uv=False)
+        np.testing.assert_allclose(ctrl.last.distances[: rows.size], expected, rtol=1e-6)
+        assert np.all(np.isnan(ctrl.last.distances[rows.size :]))
+
+
 @pytest.mark.parametrize("bad", [[1, 1, 1], [0] * 6, [1, -1, 1, 1, 1, 1], [np.inf] * 6, [2e6] * 6])
 def test_a_bad_task_mask_or_frame_or_link_is_refused(ur5, bad):
     with pytest.raises(InvalidParameter):

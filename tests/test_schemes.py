@@ -725,6 +725,79 @@ def test_jacobi_svd_warm_started_along_a_path_matches_numpy(rng):
         assert np.mean(sweeps) < 2.5  # the warm start: a sweep or two a cycle, not five to eight
 
 
+@pytest.mark.parametrize("shape", [(6, 6), (6, 7), (3, 6), (6, 5), (2, 2)])
+def test_the_certificate_of_the_smallest_singular_value_against_numpy(shape, rng):
+    from robustik.schemes.kernel import singular_values_above
+
+    k, n = shape
+    m = min(k, n)
+    M = np.empty((m, m))
+    for scale in (1.0, 1e-2, 1e-5):
+        A = rng.normal(size=shape)
+        U, s, Vt = np.linalg.svd(A, full_matrices=False)
+        s[-1] = scale * s[0]
+        A = (U * s) @ Vt
+        smallest = np.linalg.svd(A, compute_uv=False)[-1]
+        # within a rounding margin of 1e-12 of the trace (the squares' sum) the answer is no
+        below = 0.999 if scale > 1e-4 else 0.9
+        for factor, expected in ((below, True), (0.0, True), (1.001, False), (2.0, False)):
+            assert singular_values_above(A, factor * smallest, M) == expected, (scale, factor)
+    A[0, 0] = np.nan
+    assert not singular_values_above(A, 0.0, M)
+
+
+def _ramp_oracle(d: float, d_prev: float, edge: float, u: float, step: float) -> float:
+    """The direction-aware ramp of a region as documented (the exact previous distance)."""
+    r = min(d / edge, 1.0)
+    if math.isnan(d_prev):
+        return r
+    if d < d_prev - 1e-9 * edge:
+        return max(u - step, r)
+    return max(min(u + step, 1.0), r)
+
+
+def test_singular_values_with_the_svd_left_out_follow_the_definition_through_a_singularity():
+    """Away from the edge the update proves every singular value outside and skips the SVD; its
+    damping, weights, ramps and (read afterwards) distances stay those of (22)-(23) with the
+    direction-aware ramps computed from the exact distances, into and out of the wrist singularity."""
+    from robustik.schemes.kernel import P_DEFERRED
+
+    robot = robots.puma560()
+    scheme = SingularValues(robot)
+    edge, t, step = scheme.edge, scheme.component_threshold, scheme.ramp_step
+    q0 = np.array([0.3, 0.6, -0.8, 0.8, 0.9, -0.5])
+    path = [q0 + np.array([0.0, 0.0, 0.0, 0.0, -1.0, 0.0]) * x for x in np.linspace(0.0, 1.8, 361)]
+    path += path[::-1]  # out again, the ramps rising
+    u = np.ones(6)
+    previous = np.full(6, np.nan)
+    dq = np.zeros(6)
+    skipped = inside = 0
+    for i, q in enumerate(path):
+        J = robot.jacobian(q)
+        damping, wq = scheme.update(q, J, None, dq)
+        skipped += scheme._views.params[P_DEFERRED] != 0.0
+        _, s, Vt = np.linalg.svd(scheme.wx[:, None] * J, full_matrices=False)
+        expected_w = np.ones(6)
+        expected_damping = 0.0
+        for r in range(6):
+            u[r] = _ramp_oracle(s[r], previous[r], edge, u[r], step)
+            previous[r] = s[r]
+            if s[r] < edge:
+                expected_damping = max(expected_damping, ALPHA0 * (1 - (s[r] / edge) ** 2))
+            W = WQ0S + (1 - WQ0S) * u[r] if u[r] < 1.0 else 1.0
+            membership = np.clip(2 * np.abs(Vt[r]) / t - 1, 0, 1)
+            expected_w = np.minimum(expected_w, 1 - membership * (1 - W))
+        assert np.all(limit_margin(robot, q) > 0.3)  # no limit ramp: the regions alone
+        assert damping == pytest.approx(expected_damping, rel=1e-6, abs=1e-12), i
+        np.testing.assert_allclose(wq, expected_w, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(scheme.region_ramps, u, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(scheme.distances, s, rtol=1e-6, atol=1e-3 * edge)  # (the floor)
+        inside += damping > 0.0
+        if i + 1 < len(path):
+            dq = path[i + 1] - q
+    assert skipped > 200 and inside > 50  # both kinds of update were taken
+
+
 # --- the classic schemes of section 6.2 -----------------------------------------------------------
 
 

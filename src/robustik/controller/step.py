@@ -131,7 +131,12 @@ _BY_SPEED = 1
 _BY_ACCELERATION = 2
 _BY_LIMIT = 3
 
-_REFINE_TOL = 1e-14  # stop refining below this pose error [m or rad]
+# Stop refining where the task error's norm is below this [m and rad together]: a nanometre, four
+# orders below any arm's repeatability (0.03-0.1 mm), and what the evaluation counts as exact
+# (robustik.sim.EXACT_TOL, for the position and the rotation error each). One Newton step from the
+# linear step's error (1e-6 to 1e-5 after a step at 300 Hz) usually gets there (1e-12 to 1e-9),
+# where a second would cost a kinematics pass and a solve (about 1 µs) for nothing a servo resolves.
+_REFINE_TOL = 1e-9
 _ROUNDING_STEP = 1e-12  # of a joint's speed bound: rounding at the end of its interval
 
 # --- settings: constants of the controller, by slot --------------------------------------------
@@ -918,10 +923,10 @@ def _refine_stage(
         to_task_frame_into(sc.T, tool, pr.mask, sc.e2, sc.e2)
         free_axis_error_into(sc.T, target, tool, pr.mask, sc.e2)
         pack_rows_into(sc.e2, sc.rows, k, sc.e2k)
-        err = 0.0
+        err2 = 0.0
         for i in range(k):
-            err = max(err, abs(sc.e2k[i]))
-        if err < _REFINE_TOL:
+            err2 += sc.e2k[i] * sc.e2k[i]
+        if err2 < _REFINE_TOL * _REFINE_TOL:
             break
         Jr = sc.J2t  # (Jt stays the Jacobian at the step's start, for the next step's curvature)
         pack_jacobian_into(sc.T, tool, sc.J, sc.rows, k, Jr)

@@ -40,6 +40,8 @@ from robustik.schemes.kernel import (
     HEADER,
     P_CONDITIONING,
     P_DAMPING,
+    P_DEFERRED,
+    P_DEFERRED_MEMORY,
     P_MEMORY,
     PARAMS,
     SchemeViews,
@@ -563,7 +565,7 @@ class RampedScheme(SchemeBase):
         rs[:, SINGULAR_RAMP] = 1.0
         rs[:, PREVIOUS] = np.nan
         rs[:, WEIGHTS:] = 1.0
-        views.params[[P_DAMPING, P_CONDITIONING, P_MEMORY]] = 0.0
+        views.params[[P_DAMPING, P_CONDITIONING, P_MEMORY, P_DEFERRED, P_DEFERRED_MEMORY]] = 0.0
 
     @property
     def distances(self) -> FloatArray:

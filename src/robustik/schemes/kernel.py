@@ -23,7 +23,10 @@ Parameter slots
     constant damping, or the gain). :data:`P_EDGE` and :data:`P_EXTRA` hold a kind's own constants
     (the edge sigma_0 and the component threshold of
     :class:`~robustik.schemes.SingularValues`, w_0 of (19), l_0 and m of (20)); :data:`P_MEMORY` the
-    damping that (20) carries from one update to the next; :data:`P_DAMPING` and
+    damping that (20) carries from one update to the next, or whether the SVD of
+    :class:`~robustik.schemes.SingularValues` has vectors to start from; :data:`P_DEFERRED` the rows
+    of the task whose distances an update left to be computed when read, :data:`P_DEFERRED_MEMORY`
+    whether that computation has vectors to start from; :data:`P_DAMPING` and
     :data:`P_CONDITIONING` receive the damping of the last update: all of (28), and the part that
     conditions the solve (without the joint-limit damping (27), which a controller that bounds the
     joints' steps by their limits does not need).
@@ -64,18 +67,22 @@ __all__ = [
     "P_CONDITIONING",
     "P_DAMPING",
     "P_EDGE",
+    "P_DEFERRED",
+    "P_DEFERRED_MEMORY",
     "P_EXTRA",
     "P_MEMORY",
     "REGIONS",
     "SINGULAR_VALUES",
     "SchemeViews",
     "allocate",
+    "deferred_distances_into",
     "gram_root",
     "jacobi_svd_into",
     "limit_damping_of",
     "paper_update_into",
     "scheme_update_into",
     "scheme_views",
+    "singular_values_above",
     "singular_values_update_into",
     "singular_values_work_size",
 ]
@@ -103,6 +110,8 @@ PARAMS = 16
 P_EDGE = 7
 P_EXTRA = 8
 P_MEMORY = 9
+P_DEFERRED = 10
+P_DEFERRED_MEMORY = 11
 P_DAMPING = 14
 P_CONDITIONING = 15
 
@@ -330,12 +339,103 @@ def jacobi_svd_into(
 # Below this fraction of the edge a singular value needs no relative accuracy: the damping of (22) is
 # then within 2e-3 alpha_0 of its value at 0.
 _FLOOR = 1e-3
+# The update skips the SVD where every watched singular value is certified to be at least this
+# multiple of the edge (outside every region, where (22)-(23) give no damping and unit weights). Any
+# value >= 1 + 2 SINGULAR_DEADBAND keeps the ramps' next decision that of the full update (see
+# :func:`singular_values_update_into`); a little more leaves the SVD to the cycles near the edge.
+_CERTIFIED = 1.01
+# Rounding margin of the certificate, relative to the trace of the Gram matrix: the Gram product and
+# its Cholesky factorization (m <= 7) each perturb its eigenvalues by at most about (m + n) eps times
+# the trace, some 3e-15 here.
+_GRAM_ROUNDING = 1e-12
 
 
 @nb.njit(cache=True)
 def singular_values_work_size(k: int, n: int) -> int:
-    """Length of the ``work`` buffer of :func:`singular_values_update_into`: ``k n + n n + 2 n``."""
-    return k * n + n * n + 2 * n
+    """Length of the ``work`` buffer of :func:`singular_values_update_into`.
+
+    ``2 n n`` for the right singular vectors (the update's and :func:`deferred_distances_into`'s),
+    ``3 n`` for two sets of singular values and the memberships, ``k n`` for the weighted Jacobian,
+    ``m m`` (``m = min(k, n)``) for its Gram matrix.
+    """
+    m = min(k, n)
+    return 2 * n * n + 3 * n + k * n + m * m
+
+
+@nb.njit(cache=True, inline="always")
+def _work_views(work: FloatArray, k: int, n: int) -> tuple[FloatArray, ...]:
+    # The parts kept from one update to the next (the vectors of the warm starts) come first, so
+    # that a task with fewer rows (a masked command) finds them where the last update left them.
+    V = work[: n * n].reshape((n, n))
+    o = n * n
+    V_deferred = work[o : o + n * n].reshape((n, n))
+    o += n * n
+    s = work[o : o + n]
+    o += n
+    s_deferred = work[o : o + n]
+    o += n
+    membership = work[o : o + n]
+    o += n
+    G = work[o : o + k * n].reshape((k, n))
+    o += k * n
+    m = min(k, n)
+    M = work[o : o + m * m].reshape((m, m))
+    return V, V_deferred, s, s_deferred, membership, G, M
+
+
+@nb.njit(cache=True, inline="always")
+def singular_values_above(G: FloatArray, bound: float, M: FloatArray) -> bool:
+    r"""Whether every singular value of G (k, n) is certainly at least ``bound``; no allocation.
+
+    The Cholesky factorization of the smaller Gram matrix (:math:`G G^T` or :math:`G^T G`, m x m)
+    less :math:`\text{bound}^2 I` exists exactly when its smallest eigenvalue, the smallest singular
+    value squared, is above :math:`\text{bound}^2`; the shift includes a rounding margin
+    (:data:`_GRAM_ROUNDING` times the trace), so that a factorization that completes in floating
+    point proves the bound. About m^2 (n + m / 3) flops, a tenth of one Jacobi sweep.
+
+    Args:
+        G: (k, n) matrix.
+        bound: >= 0.
+        M: (m, m) work, m = min(k, n); receives the factor.
+
+    Returns:
+        True only if the smallest of the min(k, n) singular values is >= ``bound`` (False may also
+        mean that it is within the rounding margin of it, or that G holds NaN).
+    """
+    k, n = G.shape
+    m = min(k, n)
+    trace = 0.0
+    if k <= n:
+        for i in range(k):
+            for j in range(i + 1):
+                acc = 0.0
+                for p in range(n):
+                    acc += G[i, p] * G[j, p]
+                M[i, j] = acc
+            trace += M[i, i]
+    else:
+        for i in range(n):
+            for j in range(i + 1):
+                acc = 0.0
+                for p in range(k):
+                    acc += G[p, i] * G[p, j]
+                M[i, j] = acc
+            trace += M[i, i]
+    shift = bound * bound + _GRAM_ROUNDING * trace
+    for j in range(m):
+        d = M[j, j] - shift
+        for p in range(j):
+            d -= M[j, p] * M[j, p]
+        if not d > 0.0:
+            return False
+        root = math.sqrt(d)
+        M[j, j] = root
+        for i in range(j + 1, m):
+            acc = M[i, j]
+            for p in range(j):
+                acc -= M[i, p] * M[j, p]
+            M[i, j] = acc / root
+    return True
 
 
 @nb.njit(cache=True)
@@ -357,6 +457,16 @@ def singular_values_update_into(
     Allocates nothing: the SVD (:func:`jacobi_svd_into`) works in ``work``. Region r (row r of
     ``region_state``) is the r-th largest singular value.
 
+    Where every watched singular value is certified to be at least :data:`_CERTIFIED` times the
+    edge (:func:`singular_values_above`, a tenth of the SVD's cost), every region lies outside
+    its edge: no damping, unit weights, ramps at 1, which is what the SVD would give. The SVD is
+    then left out; the distances are computed only when they are read
+    (:func:`deferred_distances_into`; their row holds NaN meanwhile and ``params[P_DEFERRED]`` the
+    task's rows), and each region's previous distance is set to the certified bound. That bound is
+    below the true distance, but both are at least the edge plus the ramps' deadband, so the ramp's
+    next decision (approaching when the distance falls below the previous one less the deadband) is
+    the same for any distance below the edge, and outside the edge the ramp is 1 either way.
+
     Args:
         J: (k, n) task Jacobian.
         wx: (k,) task weights.
@@ -365,7 +475,9 @@ def singular_values_update_into(
         edge: sigma_0, the edge of every region.
         threshold: The component threshold t: joint i belongs to region r with membership
             ``clip(2 |v_ri| / t - 1, 0, 1)`` (0 up to t/2, 1 from t on).
-        work: At least :func:`singular_values_work_size` ``(k, n)`` float64 entries.
+        work: At least :func:`singular_values_work_size` ``(K, n)`` float64 entries, K >= k the
+            most rows a task has (the layout keeps the warm start's vectors in place when k
+            changes between updates).
         region_state: (min(k, n), 4 + n) written (see :mod:`robustik.schemes.equations`).
         joint_limits: (3, n) lower, upper, d0l.
         joint_state: (4, n) ramps (read and written), limit terms and w_q (written).
@@ -377,19 +489,13 @@ def singular_values_update_into(
     if not all_finite(q) or not all_finite(dq_prev):
         return math.nan
     k, n = J.shape
-    G = work[: k * n].reshape((k, n))
-    V = work[k * n : k * n + n * n].reshape((n, n))
-    s = work[k * n + n * n : k * n + n * n + n]
-    membership = work[k * n + n * n + n : k * n + n * n + 2 * n]
+    V, _, s, _, membership, G, M = _work_views(work, k, n)
     for i in range(k):
         for j in range(n):
             x = wx[i] * J[i, j]
             if not math.isfinite(x):
                 return math.nan
             G[i, j] = x
-    warm = params[P_MEMORY] != 0.0  # V holds the previous update's vectors
-    jacobi_svd_into(G, V, s, warm, _FLOOR * edge, _SETTLED if warm else 0.0)  # a cold start converges
-    params[P_MEMORY] = 1.0
     # Region r takes the r-th largest singular value; a used column is marked with -1. A task of
     # fewer rows than the scheme's regions (a masked task) leaves the others out.
     used = min(region_state.shape[0], k, n)
@@ -401,17 +507,63 @@ def singular_values_update_into(
         row[PREVIOUS] = math.nan
         for i in range(n):
             row[WEIGHTS + i] = 1.0
+    bound = _CERTIFIED * edge
+    if used == min(k, n) and singular_values_above(G, bound, M):
+        params[P_DEFERRED] = k  # G is kept for the deferred distances
+        for r in range(used):
+            row = region_state[r]
+            row[DISTANCE] = math.nan
+            row[DAMPING] = 0.0
+            row[SINGULAR_RAMP] = 1.0
+            row[PREVIOUS] = bound
+            for i in range(n):
+                row[WEIGHTS + i] = 1.0
+    else:
+        params[P_DEFERRED] = 0.0
+        warm = params[P_MEMORY] != 0.0  # V holds an earlier update's vectors
+        jacobi_svd_into(G, V, s, warm, _FLOOR * edge, _SETTLED if warm else 0.0)  # a cold start converges
+        params[P_MEMORY] = 1.0
+        for r in range(used):
+            best = 0
+            for j in range(1, n):
+                if s[j] > s[best]:
+                    best = j
+            for i in range(n):
+                membership[i] = min(1.0, max(0.0, 2.0 * abs(V[i, best]) / threshold - 1.0))
+            singular_region_into(s[best], edge, membership, params, region_state[r])
+            s[best] = -1.0
+    limit_ramps_into(q, dq_prev, joint_limits, joint_state, params[5], params[2], params[3], params[6])
+    return combine_into(region_state, joint_state)
+
+
+@nb.njit(cache=True)
+def deferred_distances_into(ints: IntArray, floats: FloatArray) -> None:
+    """The distances that an update of :class:`SingularValues` left out, into ``region_state``.
+
+    The singular values of the weighted Jacobian that update kept, by an SVD of its own (warm from the
+    last such call's vectors: a read costs about one Jacobi sweep); the largest first. Nothing
+    when the last update computed them (``params[P_DEFERRED]`` 0).
+    """
+    v = scheme_views(ints, floats)
+    p = v.params
+    k = int(p[P_DEFERRED])
+    if k == 0:
+        return
+    n = ints[1]
+    _, V, _, s, _, G, _ = _work_views(v.work, k, n)  # G as the update left it (worked on here)
+    warm = p[P_DEFERRED_MEMORY] != 0.0
+    jacobi_svd_into(G, V, s, warm, _FLOOR * p[P_EDGE], _SETTLED if warm else 0.0)
+    p[P_DEFERRED_MEMORY] = 1.0
+    rs = v.region_state
+    used = min(rs.shape[0], k, n)
     for r in range(used):
         best = 0
         for j in range(1, n):
             if s[j] > s[best]:
                 best = j
-        for i in range(n):
-            membership[i] = min(1.0, max(0.0, 2.0 * abs(V[i, best]) / threshold - 1.0))
-        singular_region_into(s[best], edge, membership, params, region_state[r])
+        rs[r, DISTANCE] = s[best]
         s[best] = -1.0
-    limit_ramps_into(q, dq_prev, joint_limits, joint_state, params[5], params[2], params[3], params[6])
-    return combine_into(region_state, joint_state)
+    p[P_DEFERRED] = 0.0
 
 
 @nb.njit(cache=True, inline="always")

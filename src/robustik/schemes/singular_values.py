@@ -6,7 +6,10 @@ distance from a singularity (the configuration where it is 0), its right singula
 :math:`v_r` tells which joints move in the motion that degenerates, and the paper's joint-limit ramps
 (24)-(27) and combination (28)-(29) are applied unchanged (the same compiled code as
 :class:`~robustik.schemes.Paper`). One update is one compiled call, the SVD included (one-sided
-Jacobi, :func:`jacobi_svd_into`, accurate for the small singular values that matter here).
+Jacobi, :func:`jacobi_svd_into`, accurate for the small singular values that matter here). Away from
+every region the SVD is left out: a Cholesky factorization of the Gram matrix less the edge squared
+proves that every singular value is outside it (no damping, unit weights), at a tenth of the cost;
+the distances are then computed only when read.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from robustik.schemes.kernel import (
     P_EXTRA,
     SINGULAR_VALUES,
     SchemeViews,
+    deferred_distances_into,
     jacobi_svd_into,
     singular_values_update_into,
     singular_values_work_size,
@@ -213,6 +217,17 @@ class SingularValues(RampedScheme):
     def _fill(self, views: SchemeViews) -> None:
         views.params[P_EDGE] = self.edge
         views.params[P_EXTRA] = self.component_threshold
+
+    @property
+    def distances(self) -> FloatArray:
+        """(R,) the watched singular values of ``W_x J`` at the last update, largest first (NaN before the first).
+
+        An update where all of them are certainly outside the edge leaves out the SVD (nothing of
+        the damping or the weights depends on their values there); they are then computed here, at
+        the first read after that update, for the same matrix.
+        """
+        deferred_distances_into(self._ints, self._floats)
+        return super().distances
 
     def update(
         self,
