@@ -220,7 +220,7 @@ class SingularValues(RampedScheme):
 
     @property
     def distances(self) -> FloatArray:
-        """(R,) the watched singular values of ``W_x J`` at the last update, largest first (NaN before the first).
+        """(R,) the watched singular values of ``W_x J`` at the last update, largest first (NaN before one).
 
         An update where all of them are certainly outside the edge leaves out the SVD (nothing of
         the damping or the weights depends on their values there); they are then computed here, at
