@@ -188,13 +188,19 @@ def test_a_mask_per_command_applies_to_that_command_only(ur5):
     np.testing.assert_array_equal(ctrl.last.task_mask, np.ones(6))
 
 
-def test_the_singular_values_follow_a_mask_that_changes_from_command_to_command(ur5):
+@pytest.mark.parametrize("edge", [None, 100.0])
+def test_the_singular_values_follow_a_mask_that_changes_from_command_to_command(ur5, edge):
     """The conditioning scheme's singular values are those of the rows in the task at each step,
     also after a command with fewer rows (a regression: the SVD's warm start read its vectors
-    from where a task of another size had left them, and stayed wrong)."""
+    from where a task of another size had left them, and stayed wrong). With the default edge the
+    updates prove every value outside it and leave the SVD to the read; with an edge above them
+    all, every update runs it."""
     from robustik.schemes import SingularValues
 
-    scheme = SingularValues.conditioning(ur5)
+    if edge is None:
+        scheme = SingularValues.conditioning(ur5)
+    else:
+        scheme = SingularValues(ur5, edge=edge, damping_max=1e-4, weight_min_singular=1.0)
     ctrl = Controller(ur5, scheme)
     ctrl.reset(Q_UR5)
     T0 = ur5.fk(Q_UR5)

@@ -756,18 +756,22 @@ def _ramp_oracle(d: float, d_prev: float, edge: float, u: float, step: float) ->
     return max(min(u + step, 1.0), r)
 
 
-def test_singular_values_with_the_svd_left_out_follow_the_definition_through_a_singularity():
+@pytest.mark.parametrize("directional", [True, False])
+def test_singular_values_with_the_svd_left_out_follow_the_definition_through_a_singularity(directional):
     """Away from the edge the update proves every singular value outside and skips the SVD; its
     damping, weights, ramps and (read afterwards) distances stay those of (22)-(23) with the
-    direction-aware ramps computed from the exact distances, into and out of the wrist singularity."""
+    direction-aware ramps computed from the exact distances, into and out of the wrist singularity,
+    and on a jump from far outside to deep inside in one update (where the ramp falls by one step
+    from the previous distance, not to the literal ratio)."""
     from robustik.schemes.kernel import P_DEFERRED
 
     robot = robots.puma560()
-    scheme = SingularValues(robot)
+    scheme = SingularValues(robot, directional_weights=directional)
     edge, t, step = scheme.edge, scheme.component_threshold, scheme.ramp_step
     q0 = np.array([0.3, 0.6, -0.8, 0.8, 0.9, -0.5])
     path = [q0 + np.array([0.0, 0.0, 0.0, 0.0, -1.0, 0.0]) * x for x in np.linspace(0.0, 1.8, 361)]
     path += path[::-1]  # out again, the ramps rising
+    path += [q0, q0 + np.array([0.0, 0.0, 0.0, 0.0, 0.02 - q0[4], 0.0])]  # the jump
     u = np.ones(6)
     previous = np.full(6, np.nan)
     dq = np.zeros(6)
@@ -780,7 +784,7 @@ def test_singular_values_with_the_svd_left_out_follow_the_definition_through_a_s
         expected_w = np.ones(6)
         expected_damping = 0.0
         for r in range(6):
-            u[r] = _ramp_oracle(s[r], previous[r], edge, u[r], step)
+            u[r] = _ramp_oracle(s[r], previous[r], edge, u[r], step) if directional else min(s[r] / edge, 1.0)
             previous[r] = s[r]
             if s[r] < edge:
                 expected_damping = max(expected_damping, ALPHA0 * (1 - (s[r] / edge) ** 2))
@@ -796,6 +800,22 @@ def test_singular_values_with_the_svd_left_out_follow_the_definition_through_a_s
         if i + 1 < len(path):
             dq = path[i + 1] - q
     assert skipped > 200 and inside > 50  # both kinds of update were taken
+    if directional:
+        assert 0.0 < scheme.region_ramps[-1] - scheme.distances[-1] / edge  # the jump: one step down
+
+
+def test_a_refused_update_keeps_the_singular_values_of_the_last_one():
+    robot = robots.puma560()
+    scheme = SingularValues(robot)
+    q = np.array([0.3, 0.6, -0.8, 0.8, 0.9, -0.5])
+    J = robot.jacobian(q)
+    scheme.update(q, J, None)  # far from every edge: the SVD is left out
+    bad = robot.jacobian(q + 0.5)
+    bad[3, 2] = np.nan
+    with pytest.raises(InvalidInput):
+        scheme.update(q + 0.5, bad, None)
+    expected = np.linalg.svd(scheme.wx[:, None] * J, compute_uv=False)
+    np.testing.assert_allclose(scheme.distances, expected, rtol=1e-9)
 
 
 # --- the classic schemes of section 6.2 -----------------------------------------------------------

@@ -467,6 +467,10 @@ def singular_values_update_into(
     next decision (approaching when the distance falls below the previous one less the deadband) is
     the same for any distance below the edge, and outside the edge the ramp is 1 either way.
 
+    A compiled caller with buffers of its own gets the distances of a skipped update from
+    :func:`deferred_distances_into`, which needs the scheme's ``(ints, floats)``; damping and weights
+    need nothing more.
+
     Args:
         J: (k, n) task Jacobian.
         wx: (k,) task weights.
@@ -490,12 +494,13 @@ def singular_values_update_into(
         return math.nan
     k, n = J.shape
     V, _, s, _, membership, G, M = _work_views(work, k, n)
+    for i in range(k):  # checked before G is written: a refused update leaves the last one's G
+        for j in range(n):
+            if not math.isfinite(wx[i] * J[i, j]):
+                return math.nan
     for i in range(k):
         for j in range(n):
-            x = wx[i] * J[i, j]
-            if not math.isfinite(x):
-                return math.nan
-            G[i, j] = x
+            G[i, j] = wx[i] * J[i, j]
     # Region r takes the r-th largest singular value; a used column is marked with -1. A task of
     # fewer rows than the scheme's regions (a masked task) leaves the others out.
     used = min(region_state.shape[0], k, n)
