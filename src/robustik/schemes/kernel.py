@@ -391,7 +391,8 @@ def singular_values_above(G: FloatArray, bound: float, M: FloatArray) -> bool:
     less :math:`\text{bound}^2 I` exists exactly when its smallest eigenvalue, the smallest singular
     value squared, is above :math:`\text{bound}^2`; the shift includes a rounding margin
     (:data:`_GRAM_ROUNDING` times the trace), so that a factorization that completes in floating
-    point proves the bound. About m^2 (n + m / 3) flops, a tenth of one Jacobi sweep.
+    point proves the bound. About m^2 (n + m / 3) flops, a quarter of one Jacobi sweep's (the warm
+    SVD it stands in for takes a product with the previous vectors and one or two sweeps).
 
     Args:
         G: (k, n) matrix.
@@ -458,7 +459,7 @@ def singular_values_update_into(
     ``region_state``) is the r-th largest singular value.
 
     Where every watched singular value is certified to be at least :data:`_CERTIFIED` times the
-    edge (:func:`singular_values_above`, a tenth of the SVD's cost), every region lies outside
+    edge (:func:`singular_values_above`, a fraction of the SVD's cost), every region lies outside
     its edge: no damping, unit weights, ramps at 1, which is what the SVD would give. The SVD is
     then left out; the distances are computed only when they are read
     (:func:`deferred_distances_into`; their row holds NaN meanwhile and ``params[P_DEFERRED]`` the

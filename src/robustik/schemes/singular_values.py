@@ -8,7 +8,7 @@ distance from a singularity (the configuration where it is 0), its right singula
 :class:`~robustik.schemes.Paper`). One update is one compiled call, the SVD included (one-sided
 Jacobi, :func:`jacobi_svd_into`, accurate for the small singular values that matter here). Away from
 every region the SVD is left out: a Cholesky factorization of the Gram matrix less the edge squared
-proves that every singular value is outside it (no damping, unit weights), at a tenth of the cost;
+proves that every singular value is outside it (no damping, unit weights), for a fraction of the cost;
 the distances are then computed only when read.
 """
 
