@@ -731,7 +731,7 @@ def test_the_certificate_of_the_smallest_singular_value_against_numpy(shape, rng
 
     k, n = shape
     m = min(k, n)
-    M = np.empty((m, m))
+    M = np.empty(m * m)
     for scale in (1.0, 1e-2, 1e-5):
         A = rng.normal(size=shape)
         U, s, Vt = np.linalg.svd(A, full_matrices=False)

@@ -94,6 +94,7 @@ __all__ = [
     "WDLS_FLOORED",
     "WDLS_OK",
     "WdlsInfo",
+    "cholesky_in_place",
     "factor_measures",
     "ldl_measures",
     "ldl_measures_into",
@@ -239,6 +240,25 @@ def _factor(
             else:
                 work[ri + j] = s / work[rj + j]
     return True, floor
+
+
+@nb.njit(cache=True, inline="always")
+def cholesky_in_place(M: FloatArray, m: int) -> bool:
+    """In place, the lower Cholesky factor of the m x m row-major matrix in ``M``; False if not PD."""
+    for j in range(m):
+        s = M[j * m + j]
+        for p in range(j):
+            s -= M[j * m + p] * M[j * m + p]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        M[j * m + j] = d
+        for i in range(j + 1, m):
+            t = M[i * m + j]
+            for p in range(j):
+                t -= M[i * m + p] * M[j * m + p]
+            M[i * m + j] = t / d
+    return True
 
 
 @nb.njit(cache=True, inline="always")

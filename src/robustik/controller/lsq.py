@@ -39,7 +39,7 @@ import numpy.typing as npt
 
 from robustik.errors import InvalidInput
 from robustik.spatial import FloatArray
-from robustik.wdls import DAMPING_FLOOR_REL
+from robustik.wdls import DAMPING_FLOOR_REL, cholesky_in_place
 
 __all__ = [
     "AT_LOWER",
@@ -74,25 +74,6 @@ def lsq_work_size(k: int, n: int) -> int:
 
 
 @nb.njit(cache=True, inline="always")
-def _cholesky(M: FloatArray, m: int) -> bool:
-    """In place, the lower Cholesky factor of the m x m row-major matrix in ``M``; False if not PD."""
-    for j in range(m):
-        s = M[j * m + j]
-        for p in range(j):
-            s -= M[j * m + p] * M[j * m + p]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        M[j * m + j] = d
-        for i in range(j + 1, m):
-            t = M[i * m + j]
-            for p in range(j):
-                t -= M[i * m + p] * M[j * m + p]
-            M[i * m + j] = t / d
-    return True
-
-
-@nb.njit(cache=True, inline="always")
 def factor_floored(M: FloatArray, C: FloatArray, m: int) -> None:
     """Factor the m x m matrix in ``M`` (kept) into ``C``; with the damping floor if it is not PD.
 
@@ -110,7 +91,7 @@ def factor_floored(M: FloatArray, C: FloatArray, m: int) -> None:
             C[i] = M[i]
         for i in range(m):
             C[i * m + i] += add
-        ok = _cholesky(C, m)
+        ok = cholesky_in_place(C, m)
         if ok:
             for j in range(m):
                 if C[j * m + j] * C[j * m + j] <= floor and add == 0.0:

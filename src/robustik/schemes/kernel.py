@@ -55,7 +55,7 @@ from robustik.schemes.equations import (
 )
 from robustik.schemes.regions import GIVEN, region_distance
 from robustik.spatial import FloatArray
-from robustik.wdls import ldl_measures_into
+from robustik.wdls import cholesky_in_place, ldl_measures_into
 
 __all__ = [
     "CONDITION",
@@ -379,7 +379,7 @@ def _work_views(work: FloatArray, k: int, n: int) -> tuple[FloatArray, ...]:
     G = work[o : o + k * n].reshape((k, n))
     o += k * n
     m = min(k, n)
-    M = work[o : o + m * m].reshape((m, m))
+    M = work[o : o + m * m]
     return V, V_deferred, s, s_deferred, membership, G, M
 
 
@@ -397,7 +397,7 @@ def singular_values_above(G: FloatArray, bound: float, M: FloatArray) -> bool:
     Args:
         G: (k, n) matrix.
         bound: >= 0.
-        M: (m, m) work, m = min(k, n); receives the factor.
+        M: (m m,) work, m = min(k, n); receives the factor (row-major).
 
     Returns:
         True only if the smallest of the min(k, n) singular values is >= ``bound`` (False may also
@@ -412,31 +412,20 @@ def singular_values_above(G: FloatArray, bound: float, M: FloatArray) -> bool:
                 acc = 0.0
                 for p in range(n):
                     acc += G[i, p] * G[j, p]
-                M[i, j] = acc
-            trace += M[i, i]
+                M[i * m + j] = acc
+            trace += M[i * m + i]
     else:
         for i in range(n):
             for j in range(i + 1):
                 acc = 0.0
                 for p in range(k):
                     acc += G[p, i] * G[p, j]
-                M[i, j] = acc
-            trace += M[i, i]
+                M[i * m + j] = acc
+            trace += M[i * m + i]
     shift = bound * bound + _GRAM_ROUNDING * trace
-    for j in range(m):
-        d = M[j, j] - shift
-        for p in range(j):
-            d -= M[j, p] * M[j, p]
-        if not d > 0.0:
-            return False
-        root = math.sqrt(d)
-        M[j, j] = root
-        for i in range(j + 1, m):
-            acc = M[i, j]
-            for p in range(j):
-                acc -= M[i, p] * M[j, p]
-            M[i, j] = acc / root
-    return True
+    for i in range(m):
+        M[i * m + i] -= shift
+    return cholesky_in_place(M, m)
 
 
 @nb.njit(cache=True)
