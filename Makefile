@@ -55,11 +55,19 @@ CHROMIUM ?= /usr/bin/chromium
 $(CHROMIUM):
 	apt-get update && apt-get install -y chromium
 
-# The suite, then the property tests of the compiled kernels (marked "compiled") with every array
-# access checked: NUMBA_BOUNDSCHECK=1 (those kernels get a cache of their own: robustik._kernel_cache).
-test: lint docs wheel $(CHROMIUM)
-	$(BIN)/python -m pytest -q -m "not compiled"
-	NUMBA_BOUNDSCHECK=1 $(BIN)/python -m pytest -q -m compiled
+# The suite; beside it, on the second core, the wheel check, then the property tests of the compiled
+# kernels (marked "compiled") with every array access checked: NUMBA_BOUNDSCHECK=1 (those kernels get
+# a cache of their own: robustik._kernel_cache). Both compile from an empty cache, so side by side
+# they take about as long as the suite alone; their output is printed when the suite has finished.
+test: lint docs $(CHROMIUM)
+	@mkdir -p out
+	@{ $(BIN)/python tools/check_wheel.py && \
+	   NUMBA_BOUNDSCHECK=1 $(BIN)/python -m pytest -q -p no:cacheprovider -m compiled; \
+	 } > out/test-beside.log 2>&1 & beside=$$!; \
+	$(BIN)/python -m pytest -q -m "not compiled"; suite=$$?; \
+	echo "--- the wheel check and the compiled property tests (out/test-beside.log) ---"; \
+	wait $$beside; checks=$$?; cat out/test-beside.log; \
+	test $$suite -eq 0 && test $$checks -eq 0
 
 # Each fuzz target for FUZZ_SECONDS (make test runs them for a few seconds); corpora and findings in
 # .fuzz/ (see fuzz/run.py).

@@ -115,6 +115,43 @@ def test_a_controller_is_ready_to_step_when_built():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
 
 
+def test_a_built_controller_loads_no_kernel_in_its_loop():
+    # What a teleoperation loop calls (steps, the distances the server reads for every reply, the
+    # hold) must not load or compile a kernel after construction: on an empty cache that took over a
+    # second, in the middle of a session (the server's watchdog fired).
+    code = (
+        "import sys, numpy as np, numba\n"
+        "import robustik\n"
+        "from robustik import Controller, robots\n"
+        "def loaded():\n"
+        "    out = {}\n"
+        "    for name, module in list(sys.modules.items()):\n"
+        "        if name.startswith('robustik'):\n"
+        "            for key, value in vars(module).items():\n"
+        "                if isinstance(value, numba.core.dispatcher.Dispatcher):\n"
+        "                    out[name + '.' + key] = len(value.signatures)\n"
+        "    return out\n"
+        "robot = robots.ur5()\n"
+        "ctrl = Controller(robot)\n"
+        "q0 = robot.mid_q() + 0.1\n"
+        "ctrl.reset(q0)\n"
+        "before = loaded()\n"
+        "T0 = robot.fk(q0)\n"
+        "for i in range(50):\n"
+        "    T = T0.copy()\n"
+        "    T[0, 3] += 1e-3 * i\n"
+        "    ctrl.step(T)\n"
+        "    ctrl.scheme.distances.tolist()\n"
+        "for i in range(20):\n"
+        "    ctrl.hold()\n"
+        "ctrl.state()\n"
+        "after = loaded()\n"
+        "new = {k: v for k, v in after.items() if v != before.get(k, 0)}\n"
+        "assert not new, new\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
+
+
 @pytest.mark.parametrize(
     ("mask", "frame", "change", "same"),
     [

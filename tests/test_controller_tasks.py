@@ -447,9 +447,10 @@ def test_the_direct_call_of_the_compiled_step_matches_numbas_dispatch(ur5):
     T0 = ur5.fk(Q_UR5)
     for i in range(60):
         T = T0 @ se3_exp(4e-3 * i * np.array([1, 0, -1, 0, 1, 0.5]))
+        reference = T.copy()  # writable: a read-only one would compile the whole step a second time
         if i % 2:
             T.flags.writeable = False  # a read-only command: the step only reads it
-        np.testing.assert_array_equal(a.step(T), b.step(T))
+        np.testing.assert_array_equal(a.step(T), b.step(reference))
         np.testing.assert_array_equal(a.state().dq_requested, b.state().dq_requested)
     with pytest.raises(InvalidInput):
         a.step(np.asfortranarray(T0 + 1.0))  # still checked before the call: not a rigid transform

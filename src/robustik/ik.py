@@ -192,7 +192,7 @@ def _monotonic_ns(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cove
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _mix64(z: np.uint64) -> np.uint64:
     """The SplitMix64 finaliser (a bijection of 64-bit integers with good avalanche)."""
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
@@ -200,13 +200,13 @@ def _mix64(z: np.uint64) -> np.uint64:
     return z ^ (z >> np.uint64(31))  # type: ignore[no-any-return]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _stream_start(seed: np.uint64, index: np.uint64) -> np.uint64:
     """The start of target ``index``'s stream for ``seed``."""
     return _mix64(_mix64(seed) + (index + np.uint64(1)) * _GOLDEN)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _uniform(state: npt.NDArray[np.uint64]) -> float:
     """Next double in [0, 1) of the SplitMix64 stream whose state is ``state[0]``."""
     state[0] += _GOLDEN
@@ -249,7 +249,7 @@ class _Run(NamedTuple):
     secondary_correct: int
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _run_of(p: _Record) -> _Run:
     """The record ``p`` as scalars (kept in registers, where loads from a record would repeat)."""
     return _Run(
@@ -326,13 +326,13 @@ class _Secondary(NamedTuple):
     correcting: int
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _random_q(lo: FloatArray, hi: FloatArray, state: npt.NDArray[np.uint64], q: FloatArray) -> None:
     for i in range(q.shape[0]):
         q[i] = lo[i] + (hi[i] - lo[i]) * _uniform(state)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _workspace(n: int, p: _Run, stream: np.uint64) -> _Workspace:
     """The arrays of a solve for ``n`` variables, the task weights set from ``p``."""
     ws = _Workspace(
@@ -360,7 +360,7 @@ def _workspace(n: int, p: _Run, stream: np.uint64) -> _Workspace:
     return ws
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _start(
     q: FloatArray,
     q_start: FloatArray,
@@ -379,7 +379,7 @@ def _start(
         _random_q(sample_lo, sample_hi, stream, q)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _error_norms(e: FloatArray, wx2: FloatArray) -> tuple[float, float, float]:
     """Of the pose error ``e`` (6,): the position error [m], the angle [rad], and E (``wx2``: Wx²)."""
     pos = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
@@ -390,13 +390,13 @@ def _error_norms(e: FloatArray, wx2: FloatArray) -> tuple[float, float, float]:
     return pos, rot, 0.5 * E
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _timed_out(it: int, t0: int, timeout_ns: float) -> bool:
     """Whether ``timeout_ns`` has passed since ``t0`` (the clock is read every 4 iterations)."""
     return timeout_ns > 0.0 and (it & 3) == 0 and it > 0 and _monotonic_ns() - t0 > timeout_ns  # type: ignore[call-arg]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _copy(src: FloatArray, dst: FloatArray) -> None:
     """``dst[:] = src`` for two arrays of one length, without the slice assignment's shape check.
 
@@ -406,7 +406,7 @@ def _copy(src: FloatArray, dst: FloatArray) -> None:
         dst[i] = src[i]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _distance2(q: FloatArray, q_ref: FloatArray) -> float:
     r""":math:`\|q - q_{ref}\|^2`, the secondary criterion's cost."""
     cost = 0.0
@@ -415,7 +415,7 @@ def _distance2(q: FloatArray, q_ref: FloatArray) -> float:
     return cost
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _stall(attempt: _Attempt, E: float, p: _Run) -> tuple[bool, _Attempt]:
     """Stall detection: whether to restart, and the attempt after this iteration.
 
@@ -438,7 +438,7 @@ def _stall(attempt: _Attempt, E: float, p: _Run) -> tuple[bool, _Attempt]:
     return False, _Attempt(it, best_E, window_E)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _correct(
     sec: _Secondary,
     sol: _Kept,
@@ -467,7 +467,7 @@ def _correct(
     return False, _Secondary(sec.phase, sec.steps, sec.correcting + 1), sol
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _limit_weights(
     q: FloatArray,
     J: FloatArray,
@@ -626,7 +626,7 @@ def _ik_single(
     return 0, answer
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _batch_item(
     b: int,
     frames: FloatArray,

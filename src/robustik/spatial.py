@@ -132,7 +132,7 @@ def validate_pose(pose: npt.ArrayLike, name: str = "pose", tol: float = ROTATION
     return T
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _log_rotation(
     r00: float,
     r01: float,
@@ -190,7 +190,7 @@ POSE_BOTTOM_ROW = 2
 POSE_NOT_ROTATION = 3
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def check_pose_code(T: FloatArray, tol: float) -> int:
     """The checks of :func:`validate_pose` on a (4, 4) float array, for compiled callers.
 
@@ -219,7 +219,7 @@ def check_pose_code(T: FloatArray, tol: float) -> int:
     return POSE_OK
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def pose_error_into(T_target: FloatArray, T: FloatArray, e: FloatArray) -> None:
     """``e = [p_target - p; log(R_target R^T)]`` for (4, 4) poses, into ``e`` (6,); for compiled callers."""
     for i in range(3):

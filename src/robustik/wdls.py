@@ -148,7 +148,7 @@ def wdls_work_size(m: int, n: int) -> int:
     return m * n + m * m + m + 1
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _check_parameters(wx: FloatArray, wq: FloatArray, damping: float) -> bool:
     """True when damping >= 0, wx > 0, wq >= 0, all finite, and wq_i = 0 only with damping > 0."""
     if not (damping >= 0.0) or not math.isfinite(damping):
@@ -163,7 +163,7 @@ def _check_parameters(wx: FloatArray, wq: FloatArray, damping: float) -> bool:
     return True
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _all_finite_2d(a: FloatArray) -> bool:
     for i in range(a.shape[0]):
         for j in range(a.shape[1]):
@@ -172,7 +172,7 @@ def _all_finite_2d(a: FloatArray) -> bool:
     return True
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _all_finite_1d(a: FloatArray) -> bool:
     for i in range(a.shape[0]):
         if not math.isfinite(a[i]):
@@ -180,7 +180,7 @@ def _all_finite_1d(a: FloatArray) -> bool:
     return True
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _form_jw(J: FloatArray, wx: FloatArray, wq: FloatArray, work: FloatArray) -> None:
     """Step 2 of (17): ``Jw = Wx J Wq`` into ``work[0 : m n]``, row-major."""
     m, n = J.shape
@@ -191,7 +191,7 @@ def _form_jw(J: FloatArray, wx: FloatArray, wq: FloatArray, work: FloatArray) ->
             work[base + k] = wi * J[i, k] * wq[k]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _factor(
     m: int, n: int, damping: float, work: FloatArray, accept: float, at_least_floor: bool = False
 ) -> tuple[bool, float]:
@@ -242,7 +242,7 @@ def _factor(
     return True, floor
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def cholesky_in_place(M: FloatArray, m: int) -> bool:
     """In place, the lower Cholesky factor of the m x m row-major matrix in ``M``; False if not PD."""
     for j in range(m):
@@ -261,7 +261,7 @@ def cholesky_in_place(M: FloatArray, m: int) -> bool:
     return True
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _factor_floored(m: int, n: int, damping: float, work: FloatArray) -> int:
     """Factor ``P`` with ``damping``, or with the damping raised to the floor; record the damping used.
 
@@ -295,7 +295,7 @@ def _factor_floored(m: int, n: int, damping: float, work: FloatArray) -> int:
     return WDLS_FAILED
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _substitute(
     m: int, n: int, wq: FloatArray, v: FloatArray, use_v: bool, out: FloatArray, work: FloatArray
 ) -> None:
@@ -396,7 +396,7 @@ def wdls_into(
     return code
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def wdls_resolve_into(
     dx: FloatArray, wx: FloatArray, wq: FloatArray, out: FloatArray, work: FloatArray
 ) -> None:

@@ -46,7 +46,7 @@ RELAXED_SPEED = 2
 _EXACT_M = 2.0**40  # the largest 2 m + 1 counted in integers (its square, times delta, stays exact)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def braking_step(d: float, delta: float) -> float:
     r"""The largest step s >= 0 from which steps falling by ``delta`` per cycle stop within ``d``.
 

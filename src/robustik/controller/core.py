@@ -954,7 +954,7 @@ class Controller:
         return out
 
     def _warm_up(self) -> None:
-        """Load the compiled step (and the recovery's IK and worker) now rather than in the first cycles.
+        """Load the compiled step, the kernels read between cycles and the recovery's IK and worker now.
 
         The first call of a compiled function in a process loads it from the cache (tens of ms):
         done here, on copies of the buffers, it does not delay the first control cycle or the first
@@ -963,6 +963,13 @@ class Controller:
         if not getattr(control_cycle, "signatures", True):  # (a numba dispatcher: its loaded types)
             copies: list[Any] = [np.copy(b) for b in self._buffers]
             control_cycle(self._frames, np.eye(4), *copies)
+        # The scheme's distances as the server reads them for every reply (for SingularValues, the
+        # kernel that computes the singular values an update left out): loaded now, not in a reply.
+        _ = self.scheme.distances
+        # And the bounds that hold() computes between cycles (on scratch copies).
+        pr, n = self._pr, self.robot.n
+        q, lo, hi = np.clip(np.zeros(n), pr.lower, pr.upper), np.empty(n), np.empty(n)
+        step_bounds_into(q, np.zeros(n), pr.lower, pr.upper, pr.max_step, pr.max_change, lo, hi)
         if self._frames is self.robot._frames and self.recovery_time is not None:
             from robustik.ik import _ik_single, ik
 

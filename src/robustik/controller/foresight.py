@@ -83,7 +83,7 @@ def foresight_work_size(n: int) -> int:
     return 6 * n + 2 * 36 + 2 * 6 + 2 * n
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _factor_rows(J: FloatArray, wx: FloatArray, wq: FloatArray, work: FloatArray) -> None:
     """``Gw = Wx J Wq`` into ``work`` and the Cholesky factor of ``Gw Gw^T`` (damping floor) after it."""
     k, n = J.shape
@@ -103,7 +103,7 @@ def _factor_rows(J: FloatArray, wx: FloatArray, wq: FloatArray, work: FloatArray
     factor_floored(M, C, k)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def project_factored(k: int, n: int, work: FloatArray, v: FloatArray, out: FloatArray) -> float:
     """``out = v - Gw^T (Gw Gw^T)^-1 Gw v`` with the factor of :func:`_factor_rows`; its norm."""
     Gw = work[: k * n].reshape((k, n))

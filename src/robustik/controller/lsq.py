@@ -73,7 +73,7 @@ def lsq_work_size(k: int, n: int) -> int:
     return 2 * m * m + 3 * m + k + n  # M, C (m x m), y (m), cand (n), r (k), rho (m)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def factor_floored(M: FloatArray, C: FloatArray, m: int) -> None:
     """Factor the m x m matrix in ``M`` (kept) into ``C``; with the damping floor if it is not PD.
 
@@ -101,7 +101,7 @@ def factor_floored(M: FloatArray, C: FloatArray, m: int) -> None:
         add = floor if add == 0.0 else add * 1e4
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def substitute(C: FloatArray, m: int, y: FloatArray) -> None:
     """Solve ``C C^T x = y`` in place (C lower triangular, row-major m x m)."""
     for i in range(m):

@@ -66,7 +66,7 @@ def null_work_size(k: int, n: int) -> int:
     return 2 * k * k + k
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _half_range(lower: float, upper: float) -> float:
     if math.isfinite(lower) and math.isfinite(upper) and upper > lower:
         return 0.5 * (upper - lower)

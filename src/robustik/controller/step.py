@@ -416,7 +416,7 @@ def params_views(buffer: FloatArray, n: int) -> Params:
 # --- stages ---------------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _task_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params) -> int:
     """Pose error, command motion, the task's rows, task step; the flags so far.
 
@@ -448,7 +448,7 @@ def _task_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params) -> int:
     return TASK_BOUNDED if shortened else 0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _bounds_stage(st: State, sc: Scratch, pr: Params, which: IntArray) -> int:
     """Each joint's step interval, and which bound made each end (``which``: lower ends, then upper)."""
     n = st.q.shape[0]
@@ -465,7 +465,7 @@ def _bounds_stage(st: State, sc: Scratch, pr: Params, which: IntArray) -> int:
     return ACCEL_LIMITED if flags & RELAXED_ACCELERATION else 0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _unbounded_solve(sc: Scratch, pr: Params, wq: FloatArray, damping: float, st: State) -> int:
     """(17) without bounds into ``sc.dq_requested``, the correction budgeted and braked; flags."""
     flags = 0
@@ -500,7 +500,7 @@ def _unbounded_solve(sc: Scratch, pr: Params, wq: FloatArray, damping: float, st
     return flags
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _bounded_solve(
     sc: Scratch,
     pr: Params,
@@ -562,7 +562,7 @@ def _bounded_solve(
     return 0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _self_motion_stage(
     st: State, sc: Scratch, pr: Params, wq: FloatArray, every: IntArray, index: IntArray, redundant: bool
 ) -> None:
@@ -608,7 +608,7 @@ def _self_motion_stage(
         sc.direction[j] /= norm
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _redundancy_stage(
     frames: FloatArray,
     Tt: FloatArray,
@@ -670,7 +670,7 @@ def _redundancy_stage(
     sc.out[O_NULL] = math.sqrt(speed) * s[S_RATE]  # the self-motion's speed [rad/s]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _foresight_stage(
     frames: FloatArray, Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatArray
 ) -> float:
@@ -763,7 +763,7 @@ _STUCK_PROGRESS = 0.9  # an error that falls below this fraction of the window's
 _ARRIVED = 1e-4  # [rad or m] the recovery is done within this of its configuration
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _row_signature(sc: Scratch, k: int) -> float:
     """A number > 0 that tells the task's active rows apart (1 plus a bit per row)."""
     s = 1.0
@@ -772,7 +772,7 @@ def _row_signature(sc: Scratch, k: int) -> float:
     return s
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _curvature_stage(st: State, sc: Scratch, k: int) -> float:
     """The curvature along the last step that the Gauss-Newton model leaves out, where it is positive.
 
@@ -803,7 +803,7 @@ def _curvature_stage(st: State, sc: Scratch, k: int) -> float:
     return m if 0.0 < m < math.inf else 0.0  # (an overflow adds nothing: the box still holds)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _still(sc: Scratch, pr: Params) -> bool:
     """Whether the command's motion over this cycle is slower than the still thresholds."""
     f = sc.ft  # the task's part of the command's motion
@@ -813,7 +813,7 @@ def _still(sc: Scratch, pr: Params) -> bool:
     return bool(lin < _STILL_LINEAR and ang < _STILL_ANGULAR)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _recovery_stage(st: State, sc: Scratch, pr: Params) -> int:
     """Move each joint towards the recovery configuration within its bounds, braking to arrive; flags.
 
@@ -830,7 +830,7 @@ def _recovery_stage(st: State, sc: Scratch, pr: Params) -> int:
     return RECOVERING
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _stuck_stage(st: State, sc: Scratch, pr: Params, flags: int) -> int:
     """Watch for a still command the arm does not reach, held at a limit without progress; flags.
 
@@ -868,7 +868,7 @@ def _stuck_stage(st: State, sc: Scratch, pr: Params, flags: int) -> int:
     return STUCK if err > _STUCK_PROGRESS * mem[M_STUCK_ERROR] else 0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _scale_stage(st: State, sc: Scratch, pr: Params) -> int:
     """The paper's literal safety: the step scaled uniformly to the speed limits; flags."""
     n = st.q.shape[0]
@@ -882,7 +882,7 @@ def _scale_stage(st: State, sc: Scratch, pr: Params) -> int:
     return SPEED_LIMITED if scale > 1.0 else 0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _refine_stage(
     frames: FloatArray,
     Tt: FloatArray,
@@ -966,7 +966,7 @@ def _refine_stage(
     return refined
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _guard_stage(st: State, sc: Scratch, pr: Params) -> int:
     """The command clipped into the limits and never NaN: ``sc.q_next``, ``sc.dq``; flags."""
     n = st.q.shape[0]
@@ -991,7 +991,7 @@ def _guard_stage(st: State, sc: Scratch, pr: Params) -> int:
     return flags
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _held_flags(state: IntArray, which: IntArray, n: int) -> int:
     """Flags of the joints held at a bound, by the kind of bound that holds them."""
     flags = 0
@@ -1010,7 +1010,7 @@ def _held_flags(state: IntArray, which: IntArray, n: int) -> int:
     return flags
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _commit_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatArray, flags: int) -> None:
     """The new q, steps, command and velocity estimate become the state."""
     n = st.q.shape[0]

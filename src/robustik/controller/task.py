@@ -58,7 +58,7 @@ _MAX_POSITION = 1e6  # [m]
 _NEGLIGIBLE_SHARE = 1e-9  # a correction below this fraction of a step's bound is not budgeted
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def check_command(Tt: FloatArray) -> int:
     """The command's check: :func:`robustik.spatial.check_pose_code`, plus the shape and the range."""
     if Tt.shape[0] != 4 or Tt.shape[1] != 4:
@@ -75,7 +75,7 @@ def check_command(Tt: FloatArray) -> int:
     return OK
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def task_rows_into(mask: FloatArray, wx: FloatArray, rows: FloatArray, wk: FloatArray) -> int:
     """The active rows (``mask > 0``) in ``rows`` (their indices, as floats) and their weights in ``wk``.
 
@@ -91,7 +91,7 @@ def task_rows_into(mask: FloatArray, wx: FloatArray, rows: FloatArray, wk: Float
     return k
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def to_task_frame_into(T: FloatArray, tool: bool, mask: FloatArray, v: FloatArray, out: FloatArray) -> None:
     """``out``: the base-frame 6-vector ``v`` in the task frame, inactive rows 0 (``out`` may be ``v``).
 
@@ -109,7 +109,7 @@ def to_task_frame_into(T: FloatArray, tool: bool, mask: FloatArray, v: FloatArra
             out[i] = 0.0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def free_axis_error_into(T: FloatArray, Tt: FloatArray, tool: bool, mask: FloatArray, et: FloatArray) -> None:
     """The rotation rows of ``et`` as the swing error when the task leaves one rotation axis free.
 
@@ -163,7 +163,7 @@ def free_axis_error_into(T: FloatArray, Tt: FloatArray, tool: bool, mask: FloatA
         et[3], et[4], et[5] = 0.0, 0.0, 0.0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def from_task_frame_into(T: FloatArray, tool: bool, v: FloatArray, out: FloatArray) -> None:
     """``out``: the task-frame ``v`` (6,) in the base frame (turned by R in the tool frame)."""
     for part in (0, 3):
@@ -175,14 +175,14 @@ def from_task_frame_into(T: FloatArray, tool: bool, v: FloatArray, out: FloatArr
             out[part], out[part + 1], out[part + 2] = x, y, z
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def pack_rows_into(v: FloatArray, rows: FloatArray, k: int, out: FloatArray) -> None:
     """``out[r] = v[rows[r]]`` for the k active rows."""
     for r in range(k):
         out[r] = v[int(rows[r])]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def unpack_rows_into(vk: FloatArray, rows: FloatArray, k: int, out: FloatArray) -> None:
     """``out`` (6,): ``vk`` in its rows, zeros elsewhere."""
     for i in range(6):
@@ -191,7 +191,7 @@ def unpack_rows_into(vk: FloatArray, rows: FloatArray, k: int, out: FloatArray) 
         out[int(rows[r])] = vk[r]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def pack_jacobian_into(
     T: FloatArray, tool: bool, J: FloatArray, rows: FloatArray, k: int, out: FloatArray
 ) -> None:
@@ -209,7 +209,7 @@ def pack_jacobian_into(
                 out[r, j] = J[row, j]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _bounded(e: FloatArray, dx: FloatArray, max_pos: float, max_rot: float) -> bool:
     """Dx = e with its position and rotation parts shortened to max_pos and max_rot."""
     p = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
@@ -222,7 +222,7 @@ def _bounded(e: FloatArray, dx: FloatArray, max_pos: float, max_rot: float) -> b
     return sp < 1.0 or sr < 1.0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def command_motion_into(Tt: FloatArray, command: FloatArray, has_command: bool, f: FloatArray) -> None:
     """The command's motion over the cycle, ``f = [p*_k - p*_{k-1}; log(R*_k R*_{k-1}^T)]``.
 
@@ -235,7 +235,7 @@ def command_motion_into(Tt: FloatArray, command: FloatArray, has_command: bool, 
             f[i] = 0.0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def bounded_motion_into(f: FloatArray, fb: FloatArray, max_pos: float, max_rot: float) -> bool:
     """``fb``: the command's motion ``f`` with its position and rotation parts bounded; whether shortened."""
     for i in range(6):
@@ -243,7 +243,7 @@ def bounded_motion_into(f: FloatArray, fb: FloatArray, max_pos: float, max_rot: 
     return _bounded(fb, fb, max_pos, max_rot)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def task_step(
     e: FloatArray,
     f: FloatArray,
@@ -282,7 +282,7 @@ def task_step(
     return shortened, True
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _scale_correction(dq_req: FloatArray, dq_f: FloatArray, dx: FloatArray, f: FloatArray, s: float) -> None:
     """Scale the correction's share by s: ``dq_req = dq_f + s (dq_req - dq_f)``, ``dx = f' + s (dx - f')``.
 

@@ -94,7 +94,7 @@ LIMIT_WEIGHT = 2
 JOINT_WEIGHT = 3
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def singular_damping(d: float, edge: float, damping_max: float) -> float:
     r"""Equation (22): the damping of one singularity region.
 
@@ -117,7 +117,7 @@ def singular_damping(d: float, edge: float, damping_max: float) -> float:
     return damping_max * (1.0 - r * r)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def singular_weight(ratio: float, weight_min: float) -> float:
     r"""Equation (23): the weight of a joint of the region's set J_j, from the ratio ``d_s / d_0s``.
 
@@ -139,7 +139,7 @@ def singular_weight(ratio: float, weight_min: float) -> float:
     return weight_min + (1.0 - weight_min) * ratio
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def singular_ramp(d: float, d_prev: float, edge: float, u: float, ramp_step: float) -> float:
     r"""Beyond the paper: the direction-aware ramp u_s of one singularity region, the analogue of (25).
 
@@ -174,7 +174,7 @@ def singular_ramp(d: float, d_prev: float, edge: float, u: float, ramp_step: flo
     return max(min(u + ramp_step, 1.0), r)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def singular_region_into(
     d: float,
     edge: float,
@@ -218,7 +218,7 @@ def singular_region_into(
             row[WEIGHTS + i] = 1.0 - m * (1.0 - w)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def limit_ramps_into(
     q: FloatArray,
     dq_prev: FloatArray,
@@ -282,7 +282,7 @@ def limit_ramps_into(
             joint_state[LIMIT_DAMPING, i] = damping_max * (1.0 - u * u)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def combine_into(region_state: FloatArray, joint_state: FloatArray) -> float:
     r"""Equations (28) and (29): the step's damping and joint weights from all regions and ramps.
 
@@ -311,7 +311,7 @@ def combine_into(region_state: FloatArray, joint_state: FloatArray) -> float:
     return alpha
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def all_finite(a: FloatArray) -> bool:
     """Whether every entry of the 1-D array ``a`` is finite."""
     for i in range(a.shape[0]):

@@ -222,7 +222,7 @@ _TINY = 1e-20
 _NEGLIGIBLE = 1e-34
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def jacobi_svd_into(
     G: FloatArray,
     V: FloatArray,
@@ -383,7 +383,7 @@ def _work_views(work: FloatArray, k: int, n: int) -> tuple[FloatArray, ...]:
     return V, V_deferred, s, s_deferred, membership, G, M
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def singular_values_above(G: FloatArray, bound: float, M: FloatArray) -> bool:
     r"""Whether every singular value of G (k, n) is certainly at least ``bound``; no allocation.
 
@@ -561,7 +561,7 @@ def deferred_distances_into(ints: IntArray, floats: FloatArray) -> None:
     p[P_DEFERRED] = 0.0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def gram_root(J: FloatArray, work: FloatArray) -> float:
     r"""Yoshikawa's :math:`w = \sqrt{\det(J J^T)}` (k <= n), else :math:`\sqrt{\det(J^T J)}`.
 
@@ -695,7 +695,7 @@ def scheme_update_into(
     return alpha
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def limit_damping_of(ints: IntArray, floats: FloatArray) -> float:
     """The largest joint-limit damping (27) of the last update (0 for the kinds without ramps)."""
     v = scheme_views(ints, floats)

@@ -234,14 +234,14 @@ def encode_regions(regions: Sequence[SingularityRegion], n: int) -> tuple[npt.ND
     return geometry, table
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _point(A: FloatArray, tip: FloatArray, k: int) -> tuple[float, float, float]:
     if k == A.shape[0]:
         return tip[0], tip[1], tip[2]
     return A[k, 0], A[k, 1], A[k, 2]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def region_distance(code: npt.NDArray[np.int64], A: FloatArray, tip: FloatArray) -> float:
     """The distance of one compiled region from the joint origins and axes.
 
