@@ -457,6 +457,39 @@ def test_the_direct_call_of_the_compiled_step_matches_numbas_dispatch(ur5):
     np.testing.assert_array_equal(a.q, b.q)
 
 
+@pytest.mark.parametrize("scheme", ["default", "paper"])
+def test_a_step_from_the_kept_kinematics_equals_one_from_new_kinematics(ur5, scheme):
+    """The refinement's last evaluation, kept for the next cycle, gives the step that new ones give.
+
+    The reference forgets the kept kinematics before every step (``q_kin`` NaN); the paper's scheme
+    reads the joint axes too, which the refinement must then keep as well.
+    """
+    from robustik import schemes
+
+    def build():
+        return Controller(ur5, scheme=schemes.Paper(ur5)) if scheme == "paper" else Controller(ur5)
+
+    a, b = build(), build()
+    a.reset(Q_UR5)
+    b.reset(Q_UR5)
+    T0 = ur5.fk(Q_UR5)
+    kept = 0
+    for i in range(240):
+        T = T0 @ se3_exp(0.05 * np.sin(0.005 * i * np.array([1, 2, 3, 4, 5, 6])))
+        kept += np.array_equal(a._sc.q_kin, a.q)
+        b._sc.q_kin[:] = np.nan
+        if i == 100:
+            np.testing.assert_array_equal(a.hold(), b.hold())
+        elif i == 150:
+            a.reset(a.q)  # the same configuration: what was kept is still right
+            b.reset(b.q)
+        else:
+            np.testing.assert_array_equal(a.step(T), b.step(T))
+            np.testing.assert_array_equal(a.state().dq_requested, b.state().dq_requested)
+            np.testing.assert_array_equal(a.scheme.distances, b.scheme.distances)
+    assert kept > 120  # (else this compares the new kinematics with themselves)
+
+
 def test_a_controller_is_neither_copied_nor_pickled(ur5):
     """A copy would hold its state's views apart from its buffers (before: it stepped without moving)."""
     import copy

@@ -595,6 +595,7 @@ class Controller:
         self._reanchor = False
         self._st: kernel.State = kernel.state_views(self._state, n)
         self._sc: kernel.Scratch = kernel.scratch_views(self._scratch, n)
+        self._sc.q_kin[:] = np.nan  # no kinematics kept from a cycle before (see Scratch.q_kin)
         self._pr = pr
         self._ready = False
         # The compiled step's arguments after the command, and the step itself (see _compiled_step).

@@ -78,7 +78,7 @@ from robustik.controller.task import (
 )
 from robustik.model.kinematics import _chain
 from robustik.schemes.equations import JOINT_WEIGHT
-from robustik.schemes.kernel import P_CONDITIONING, scheme_update_into, scheme_views
+from robustik.schemes.kernel import P_CONDITIONING, REGIONS, scheme_update_into, scheme_views
 from robustik.spatial import FloatArray, pose_error_into
 from robustik.wdls import wdls_into, wdls_work_size
 
@@ -220,7 +220,7 @@ class State(NamedTuple):
 
 
 class Scratch(NamedTuple):
-    """The work of one cycle (never read by the next)."""
+    """The work of one cycle (never read by the next, but for the kinematics at ``q_kin``)."""
 
     T: FloatArray  # (4, 4) the tip pose at q
     J: FloatArray  # (6, n) the Jacobian at q
@@ -269,6 +269,9 @@ class Scratch(NamedTuple):
     et: FloatArray  # (6,) the task error
     ft: FloatArray  # (6,) the command's motion
     dxb: FloatArray  # (6,) the task step in the base frame (the reference pose)
+    # T, J and A are the kinematics at this configuration (NaN: at none). The refinement's last
+    # evaluation is usually at the configuration the step commits to: the next cycle starts from it.
+    q_kin: FloatArray  # (n,)
 
 
 class Params(NamedTuple):
@@ -398,7 +401,7 @@ def scratch_views(buffer: FloatArray, n: int) -> Scratch:
         T, J, A, e, f, fb, dx, vecs[0], vecs[1], vecs[2], vecs[3], vecs[4], vecs[5], vecs[6], vecs[7],
         vecs[8], G, b, vecs[9], vecs[10], vecs[11], Tr, e2, out, wdls_work, lsq_work, null_work,
         vecs[12], T2, J2, vecs[13], foresight_work,
-        Jt, J2t, t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], t[9], t[10],
+        Jt, J2t, t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], t[9], t[10], vecs[14],
     )  # fmt: skip
 
 
@@ -416,7 +419,7 @@ def params_views(buffer: FloatArray, n: int) -> Params:
 # --- stages ---------------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _task_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params) -> int:
     """Pose error, command motion, the task's rows, task step; the flags so far.
 
@@ -448,7 +451,7 @@ def _task_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params) -> int:
     return TASK_BOUNDED if shortened else 0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _bounds_stage(st: State, sc: Scratch, pr: Params, which: IntArray) -> int:
     """Each joint's step interval, and which bound made each end (``which``: lower ends, then upper)."""
     n = st.q.shape[0]
@@ -465,7 +468,7 @@ def _bounds_stage(st: State, sc: Scratch, pr: Params, which: IntArray) -> int:
     return ACCEL_LIMITED if flags & RELAXED_ACCELERATION else 0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _unbounded_solve(sc: Scratch, pr: Params, wq: FloatArray, damping: float, st: State) -> int:
     """(17) without bounds into ``sc.dq_requested``, the correction budgeted and braked; flags."""
     flags = 0
@@ -500,7 +503,7 @@ def _unbounded_solve(sc: Scratch, pr: Params, wq: FloatArray, damping: float, st
     return flags
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _bounded_solve(
     sc: Scratch,
     pr: Params,
@@ -562,7 +565,7 @@ def _bounded_solve(
     return 0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _self_motion_stage(
     st: State, sc: Scratch, pr: Params, wq: FloatArray, every: IntArray, index: IntArray, redundant: bool
 ) -> None:
@@ -608,7 +611,7 @@ def _self_motion_stage(
         sc.direction[j] /= norm
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _redundancy_stage(
     frames: FloatArray,
     Tt: FloatArray,
@@ -670,7 +673,7 @@ def _redundancy_stage(
     sc.out[O_NULL] = math.sqrt(speed) * s[S_RATE]  # the self-motion's speed [rad/s]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _foresight_stage(
     frames: FloatArray, Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatArray
 ) -> float:
@@ -763,7 +766,7 @@ _STUCK_PROGRESS = 0.9  # an error that falls below this fraction of the window's
 _ARRIVED = 1e-4  # [rad or m] the recovery is done within this of its configuration
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _row_signature(sc: Scratch, k: int) -> float:
     """A number > 0 that tells the task's active rows apart (1 plus a bit per row)."""
     s = 1.0
@@ -772,7 +775,7 @@ def _row_signature(sc: Scratch, k: int) -> float:
     return s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _curvature_stage(st: State, sc: Scratch, k: int) -> float:
     """The curvature along the last step that the Gauss-Newton model leaves out, where it is positive.
 
@@ -803,7 +806,7 @@ def _curvature_stage(st: State, sc: Scratch, k: int) -> float:
     return m if 0.0 < m < math.inf else 0.0  # (an overflow adds nothing: the box still holds)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _still(sc: Scratch, pr: Params) -> bool:
     """Whether the command's motion over this cycle is slower than the still thresholds."""
     f = sc.ft  # the task's part of the command's motion
@@ -813,7 +816,7 @@ def _still(sc: Scratch, pr: Params) -> bool:
     return bool(lin < _STILL_LINEAR and ang < _STILL_ANGULAR)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _recovery_stage(st: State, sc: Scratch, pr: Params) -> int:
     """Move each joint towards the recovery configuration within its bounds, braking to arrive; flags.
 
@@ -830,7 +833,7 @@ def _recovery_stage(st: State, sc: Scratch, pr: Params) -> int:
     return RECOVERING
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _stuck_stage(st: State, sc: Scratch, pr: Params, flags: int) -> int:
     """Watch for a still command the arm does not reach, held at a limit without progress; flags.
 
@@ -868,7 +871,7 @@ def _stuck_stage(st: State, sc: Scratch, pr: Params, flags: int) -> int:
     return STUCK if err > _STUCK_PROGRESS * mem[M_STUCK_ERROR] else 0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _scale_stage(st: State, sc: Scratch, pr: Params) -> int:
     """The paper's literal safety: the step scaled uniformly to the speed limits; flags."""
     n = st.q.shape[0]
@@ -882,7 +885,7 @@ def _scale_stage(st: State, sc: Scratch, pr: Params) -> int:
     return SPEED_LIMITED if scale > 1.0 else 0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _refine_stage(
     frames: FloatArray,
     Tt: FloatArray,
@@ -892,6 +895,7 @@ def _refine_stage(
     wq: FloatArray,
     state: IntArray,
     index: IntArray,
+    A: FloatArray,
 ) -> int:
     """Newton steps within the cycle while the step is exact; the number taken.
 
@@ -913,12 +917,15 @@ def _refine_stage(
         target = sc.Tr
     bounded = pr.settings[S_BOUNDED] != 0.0
     refined = 0
-    A0 = sc.A[:0]  # the refinement needs no joint axes
     for i in range(n):
         sc.q_next[i] = st.q[i] + sc.dq[i]
     while refined < refine:
-        if _chain(frames, sc.q_next, sc.T, sc.J, A0):
+        # (the joint axes A only where the scheme reads them, for the next cycle: see Scratch.q_kin)
+        sc.q_kin[0] = math.nan
+        if _chain(frames, sc.q_next, sc.T, sc.J, A):
             break
+        for i in range(n):
+            sc.q_kin[i] = sc.q_next[i]
         pose_error_into(target, sc.T, sc.e2)
         to_task_frame_into(sc.T, tool, pr.mask, sc.e2, sc.e2)
         free_axis_error_into(sc.T, target, tool, pr.mask, sc.e2)
@@ -966,7 +973,7 @@ def _refine_stage(
     return refined
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _guard_stage(st: State, sc: Scratch, pr: Params) -> int:
     """The command clipped into the limits and never NaN: ``sc.q_next``, ``sc.dq``; flags."""
     n = st.q.shape[0]
@@ -991,7 +998,7 @@ def _guard_stage(st: State, sc: Scratch, pr: Params) -> int:
     return flags
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _held_flags(state: IntArray, which: IntArray, n: int) -> int:
     """Flags of the joints held at a bound, by the kind of bound that holds them."""
     flags = 0
@@ -1010,7 +1017,7 @@ def _held_flags(state: IntArray, which: IntArray, n: int) -> int:
     return flags
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _commit_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatArray, flags: int) -> None:
     """The new q, steps, command and velocity estimate become the state."""
     n = st.q.shape[0]
@@ -1100,9 +1107,19 @@ def control_cycle(
     code = check_command(Tt)
     if code != OK:
         return -code
-    # 2. kinematics
-    if _chain(frames, st.q, sc.T, sc.J, sc.A):
-        return -NONFINITE_STATE
+    # 2. kinematics: those of the last refinement when it left them at q (bit for bit), else new;
+    # the joint axes only for the scheme that reads them (the paper's regions)
+    A = sc.A if ints[0] == REGIONS else sc.A[:0]
+    kept = sc.T[3, 3] == 1.0  # (a scratch of zeros keeps nothing)
+    for i in range(n):
+        if not sc.q_kin[i] == st.q[i]:  # (NaN: none kept)
+            kept = False
+    if not kept:
+        sc.q_kin[0] = math.nan
+        if _chain(frames, st.q, sc.T, sc.J, A):
+            return -NONFINITE_STATE
+        for i in range(n):
+            sc.q_kin[i] = st.q[i]
     # 3. task
     flags = _task_stage(Tt, st, sc, pr)
     # 4. scheme (the ramps read the previous requested step)
@@ -1164,7 +1181,7 @@ def control_cycle(
             for i in range(n):
                 if wq[i] != 1.0:
                     exact = False
-        sc.out[O_REFINED] = _refine_stage(frames, Tt, st, sc, pr, wq, vstate, index) if exact else 0
+        sc.out[O_REFINED] = _refine_stage(frames, Tt, st, sc, pr, wq, vstate, index, A) if exact else 0
     # 9. guard
     flags |= _guard_stage(st, sc, pr)
     if bounded:
