@@ -205,6 +205,39 @@ def test_a_masked_task_stuck_at_a_limit_recovers_to_its_command(task, start, mon
     assert pos > 0.01 and rot > 0.1
 
 
+def test_a_redundant_arm_at_a_limit_moves_to_a_solution_sooner_than_its_nearest(monkeypatch):
+    # The Panda through the hard run: the tool twist stops the wrist roll at its upper limit, 0.4 rad
+    # short. IK from the stuck configuration lands on the nearest point of the self-motion, where
+    # the roll turns 5 rad back (2 s at its speed limit, longer than the hold); the search's other
+    # starts find one the joints reach sooner, and the arm ends the hold exact.
+    from robustik.ik import ik
+
+    robot = robots.get("panda")
+    case = hard_run(robot, exact_paths(robot, 5, seed=0, seconds=10.0)[0].q0)
+    found = []
+    search = core.Controller._search
+
+    def recorded(self, target, q, *args):
+        out = search(self, target, q, *args)
+        found.append((target, q, out))
+        return out
+
+    monkeypatch.setattr(core.Controller, "_search", recorded)
+    ctrl, Q = _run(robot, case)
+    target, q, best = found[0]
+    assert best is not None
+    T = robot.fk(best)
+    assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < 1e-5
+    assert np.linalg.norm(so3_log(target[:3, :3] @ T[:3, :3].T)) < 1e-5
+    nearest = ik(robot, target, q0=q, seed=0, max_iter=400, secondary="q0")
+    assert nearest.success
+    speed = np.asarray(robot.max_speed)
+    assert np.max(np.abs(best - q) / speed) < np.max(np.abs(nearest.q - q) / speed) - 0.1
+    T = robot.fk(Q[-1])
+    assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < 1e-9
+    assert np.linalg.norm(so3_log(target[:3, :3] @ T[:3, :3].T)) < 1e-9
+
+
 def test_the_search_runs_beside_the_loop_and_its_timing_changes_nothing(so101_hard, monkeypatch):
     # The search runs in a worker thread and its result is applied a fixed number of cycles after
     # it started: a search that takes 40 ms longer (the cycle waits for it) gives the same motion,

@@ -103,7 +103,13 @@ _F64 = np.dtype(np.float64)
 # a short task step for its linearisation to hold.
 _SCALED_TIP_SPEEDS = (1.0, 2.0)
 _VELOCITY_TIME = 0.1  # [s] the time constant of the command velocity's estimate
-_RECOVERY_ATTEMPTS = 6  # position-IK solves (different restarts) when the arm is stuck
+_RECOVERY_ATTEMPTS = 6  # the poses of a command's family that the recovery solves for (free rows)
+# After the solves from the arm's configuration, this many more from starts drawn around it (a
+# quarter of each joint's range as the deviation), with fewer iterations each: a redundant arm's
+# solve from where it is lands on the nearest point of the self-motion, which is rarely the one
+# the joints reach soonest.
+_RECOVERY_RESTARTS = 12
+_RECOVERY_ITERATIONS = (400, 100)  # IK iterations from the configuration, from a drawn start
 # A configuration that does not reach the command is moved to only when its weighted squared error
 # is at most this fraction of the current one (the error's norm at most half).
 _RECOVERY_GAIN = 0.25
@@ -997,9 +1003,11 @@ class Controller:
     def _recover(self, target: FloatArray) -> None:
         """Start a search for configurations that reach the still command ``target``, or come nearer.
 
-        A few position-IK solves from the current configuration with different random restarts, for
-        the command itself or, for a task with rotations free, for poses of the command's family
-        (:meth:`_search_poses`); of the solutions that reach the command in the task's rows, the
+        Position-IK solves for the command itself or, for a task with rotations free, for poses of
+        the command's family (:meth:`_search_poses`): one for each pose from the current
+        configuration, then :data:`_RECOVERY_RESTARTS` more from starts drawn around it (normal, a
+        quarter of each joint's range as the deviation, clipped to the limits), for the poses in
+        turn, with fewer iterations each (:data:`_RECOVERY_ITERATIONS`); of the solutions that reach the command in the task's rows, the
         one the joints reach soonest (the largest ``|dq_i| / max_speed_i`` is least) wins. When none
         reaches it (a command out of reach, or one the restarts missed), the configuration of least
         weighted task error found wins if its squared error is at most :data:`_RECOVERY_GAIN` of
@@ -1021,7 +1029,7 @@ class Controller:
         poses = self._search_poses(target, q, mask, tool)
         if not poses:
             return
-        seed = _RECOVERY_ATTEMPTS * self.recoveries
+        seed = (_RECOVERY_ATTEMPTS + _RECOVERY_RESTARTS) * self.recoveries
         self.recoveries += 1
         self._searched = target.copy()
         weights = mask * self._pr.wx
@@ -1079,8 +1087,17 @@ class Controller:
         secondary: Literal["q0", "none"] = "q0" if self.robot.n > 6 else "none"  # near q on the self-motion
         best, soonest = None, math.inf
         nearer, least = None, math.inf
-        for attempt, pose in enumerate(poses):
-            result = ik(self.robot, pose, q0=q, seed=seed + attempt, max_iter=400, secondary=secondary)
+        lower, upper = self.robot.lower, self.robot.upper
+        spread = np.where(np.isfinite(upper - lower), 0.25 * (upper - lower), 0.5 * math.pi)
+        draw = np.random.default_rng(seed)
+        for attempt in range(len(poses) + _RECOVERY_RESTARTS):
+            pose = poses[attempt % len(poses)]
+            if attempt < len(poses):
+                start, iterations = q, _RECOVERY_ITERATIONS[0]
+            else:
+                start = np.clip(q + spread * draw.standard_normal(q.shape[0]), lower, upper)
+                iterations = _RECOVERY_ITERATIONS[1]
+            result = ik(self.robot, pose, q0=start, seed=seed + attempt, max_iter=iterations, secondary=secondary)
             candidate = self._nearest_turn(result.q, q)
             e = _task_error(self.robot.fk(candidate), target, mask, tool)
             if np.linalg.norm(e[:3]) <= _REACHED[0] and np.linalg.norm(e[3:]) <= _REACHED[1]:
@@ -1102,9 +1119,9 @@ class Controller:
     def _search_poses(
         self, target: FloatArray, q: FloatArray, mask: FloatArray, tool: bool
     ) -> list[FloatArray]:
-        """The full poses the recovery's IK solves for, :data:`_RECOVERY_ATTEMPTS` of them (or none).
+        """The full poses the recovery's IK solves for (none: no search).
 
-        The full task: the command itself (each solve with other restarts). One rotation axis free:
+        The full task: the command itself. One rotation axis free (:data:`_RECOVERY_ATTEMPTS` poses):
         the command turned about that axis (in the task's frame) by the turn nearest the arm's own,
         then by equal steps round the circle. The rotation free: the command's position with the
         arm's orientation, then with that orientation turned at random (seeded). A task with a
@@ -1116,7 +1133,7 @@ class Controller:
         free = [i for i in range(3) if not mask[3 + i] > 0.0]
         count = _RECOVERY_ATTEMPTS
         if not free:
-            return [target] * count
+            return [target]
         R = self.robot.fk(q)[:3, :3]
         Rs = target[:3, :3]
         poses = []
