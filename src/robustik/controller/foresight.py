@@ -80,7 +80,7 @@ _SPEED_FLOOR = 0.05  # s_0, the weighted task speed below which the worst-direct
 @nb.njit(cache=True)
 def foresight_work_size(n: int) -> int:
     """Length of the work buffer of :func:`score_into`, :func:`null_direction_into` (6-row tasks)."""
-    return 6 * n + 2 * 36 + 2 * 6 + 2 * n
+    return 6 * n + 2 * 36 + 2 * 6 + 2 * n + 6 * (n + 1)
 
 
 @nb.njit(cache=True)
@@ -169,6 +169,33 @@ def null_direction_into(
 
 
 @nb.njit(cache=True)
+def _substitute_columns(C: FloatArray, m: int, Y: FloatArray) -> None:
+    """Solve ``C C^T X = Y`` in place for every column of the (m, c) ``Y`` (C as in ``substitute``).
+
+    Each column gets :func:`~robustik.controller.lsq.substitute`'s operations in the same order
+    (the same result bit for bit); the columns are the inner loop, so that their chains of
+    dependent divisions overlap instead of running one after the other.
+    """
+    c = Y.shape[1]
+    for i in range(m):
+        for p in range(i):
+            f = C[i * m + p]
+            for j in range(c):
+                Y[i, j] -= f * Y[p, j]
+        d = C[i * m + i]
+        for j in range(c):
+            Y[i, j] /= d
+    for i in range(m - 1, -1, -1):
+        for p in range(i + 1, m):
+            f = C[p * m + i]
+            for j in range(c):
+                Y[i, j] -= f * Y[p, j]
+        d = C[i * m + i]
+        for j in range(c):
+            Y[i, j] /= d
+
+
+@nb.njit(cache=True)
 def score_into(
     q: FloatArray,
     J: FloatArray,
@@ -205,13 +232,16 @@ def score_into(
         _factor_rows(J, wx, ones, work)
     Gw = work[: k * n].reshape((k, n))
     C = work[k * n + k * k : k * n + 2 * k * k]
-    y = work[k * n + 2 * k * k + k : k * n + 2 * k * k + 2 * k]
-    col = work[k * n + 2 * k * k + 2 * k : k * n + 2 * k * k + 3 * k]
+    base = 8 * n + 2 * 36 + 2 * 6  # (after the parts of the largest task)
+    # (Gw Gw^T)^-1 [Gw, Wx v], all n + 1 columns in one pass of the substitutions
+    P = work[base : base + k * (n + 1)].reshape((k, n + 1))
     speed2 = 0.0
     for i in range(k):
-        y[i] = wx[i] * velocity[i]
-        speed2 += y[i] * y[i]
-    substitute(C, k, y)
+        for j in range(n):
+            P[i, j] = Gw[i, j]
+        P[i, n] = wx[i] * velocity[i]
+        speed2 += P[i, n] * P[i, n]
+    _substitute_columns(C, k, P)
     task_speed = max(math.sqrt(speed2), _SPEED_FLOOR)
     need = 0.0
     worst = 0.0
@@ -219,7 +249,7 @@ def score_into(
     for j in range(n):
         qd = 0.0
         for i in range(k):
-            qd += Gw[i, j] * y[i]
+            qd += Gw[i, j] * P[i, n]
         up = upper[j] - q[j]
         down = q[j] - lower[j]
         towards = up if qd >= 0.0 else down
@@ -227,12 +257,9 @@ def score_into(
         if qd != 0.0:
             need = max(need, abs(qd) / v_eff if v_eff > 0.0 else math.inf)
         # rho_j = |(Gw Gw^T)^-1 Gw_j|: the norm of row j of the pseudoinverse Gw^T (Gw Gw^T)^-1.
-        for i in range(k):
-            col[i] = Gw[i, j]
-        substitute(C, k, col)
         rho2 = 0.0
         for i in range(k):
-            rho2 += col[i] * col[i]
+            rho2 += P[i, j] * P[i, j]
         worst = max(worst, math.sqrt(rho2) * task_speed / max_speed[j])
         d = min(up, down)
         if d < weights[2]:
