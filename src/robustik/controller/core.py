@@ -766,9 +766,10 @@ class Controller:
         ):
             raise InvalidInput(f"velocity must be a writable float64 array of shape ({n},)")
         self._cycle(target_pose, mask)
-        np.copyto(out, self._st.q)
+        # (an assignment, not np.copyto or np.multiply: those cost 0.6 us each here)
+        out[...] = self._st.q
         if velocity is not None:
-            np.multiply(self._st.dq, self.rate_hz, out=velocity)
+            velocity[...] = self._sc.qd  # dq * rate, from the step
 
     def _cycle(self, target_pose: npt.ArrayLike, mask: npt.ArrayLike | None) -> None:
         if not self._ready:

@@ -272,6 +272,7 @@ class Scratch(NamedTuple):
     # T, J and A are the kinematics at this configuration (NaN: at none). The refinement's last
     # evaluation is usually at the configuration the step commits to: the next cycle starts from it.
     q_kin: FloatArray  # (n,)
+    qd: FloatArray  # (n,) the committed step as a joint velocity, dq * rate (read by step_into)
 
 
 class Params(NamedTuple):
@@ -298,7 +299,7 @@ def state_size(n: int) -> int:
 def scratch_size(n: int) -> int:
     """Length of the scratch buffer for n joints."""
     work = wdls_work_size(6, n) + lsq_work_size(7, n) + null_work_size(6, n) + foresight_work_size(n)
-    return 16 * 3 + 6 * n * 4 + n + 6 * 6 + 1 + 15 * n + OUT + work + 12 * n + _TASK_VECTORS * 6
+    return 16 * 3 + 6 * n * 4 + n + 6 * 6 + 1 + 16 * n + OUT + work + 12 * n + _TASK_VECTORS * 6
 
 
 def params_size(n: int) -> int:
@@ -376,8 +377,8 @@ def scratch_views(buffer: FloatArray, n: int) -> Scratch:
     b = buffer[o + 24 : o + 31]
     e2 = buffer[o + 31 : o + 37]
     o += 37
-    vecs = buffer[o : o + 15 * n].reshape((15, n))
-    o += 15 * n
+    vecs = buffer[o : o + 16 * n].reshape((16, n))
+    o += 16 * n
     T2 = buffer[o : o + 16].reshape((4, 4))
     o += 16
     J2 = buffer[o : o + 6 * n].reshape((6, n))
@@ -402,6 +403,7 @@ def scratch_views(buffer: FloatArray, n: int) -> Scratch:
         vecs[8], G, b, vecs[9], vecs[10], vecs[11], Tr, e2, out, wdls_work, lsq_work, null_work,
         vecs[12], T2, J2, vecs[13], foresight_work,
         Jt, J2t, t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], t[9], t[10], vecs[14],
+        vecs[15],
     )  # fmt: skip
 
 
@@ -1021,13 +1023,14 @@ def _held_flags(state: IntArray, which: IntArray, n: int) -> int:
 def _commit_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatArray, flags: int) -> None:
     """The new q, steps, command and velocity estimate become the state."""
     n = st.q.shape[0]
+    rate = pr.settings[S_RATE]
     for i in range(n):
         st.q[i] = sc.q_next[i]
         st.dq[i] = sc.dq[i]
         st.dq_requested[i] = sc.dq_requested[i]
+        sc.qd[i] = sc.dq[i] * rate
     beta = pr.settings[S_VELOCITY_FILTER]
     if st.memory[M_HAS_COMMAND] != 0.0:
-        rate = pr.settings[S_RATE]
         for i in range(6):
             st.velocity[i] += beta * (sc.f[i] * rate - st.velocity[i])
     for i in range(4):
