@@ -130,6 +130,7 @@ def project_null_into(
     out: FloatArray,
     index: npt.NDArray[np.int64],
     work: FloatArray,
+    factored: bool = False,
 ) -> int:
     r"""``out``: :math:`N_F v` on the free variables (state FREE), 0 on the others.
 
@@ -140,6 +141,8 @@ def project_null_into(
         out: (n,) receives the projection.
         index: (n,) int64 scratch.
         work: :func:`null_work_size` entries.
+        factored: Whether ``work`` already holds the factor of the same ``G`` and free set (left
+            by a call before on them): it is used as it is instead of being formed again.
 
     Returns:
         The number of free variables; when it is not above k there is no null space (generically)
@@ -158,19 +161,21 @@ def project_null_into(
     C = work[k * k : 2 * k * k]
     y = work[2 * k * k : 2 * k * k + k]
     for i in range(k):
-        for p in range(i + 1):
-            s = 0.0
-            for a in range(nf):
-                j = index[a]
-                s += G[i, j] * G[p, j]
-            M[i * k + p] = s
-            M[p * k + i] = s
+        if not factored:
+            for p in range(i + 1):
+                s = 0.0
+                for a in range(nf):
+                    j = index[a]
+                    s += G[i, j] * G[p, j]
+                M[i * k + p] = s
+                M[p * k + i] = s
         s = 0.0
         for a in range(nf):
             j = index[a]
             s += G[i, j] * v[j]
         y[i] = s
-    factor_floored(M, C, k)
+    if not factored:
+        factor_floored(M, C, k)
     substitute(C, k, y)
     for a in range(nf):
         j = index[a]

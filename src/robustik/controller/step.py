@@ -590,6 +590,8 @@ def _self_motion_stage(
                 sc.G[i, j] = sc.wk[i] * sc.Jt[i, j] * wq[j]
         for j in range(n):
             sc.unit[j] = st.dq[j] / wq[j]
+        # (the factor stays in null_work for the objective's projection in _redundancy_stage: the
+        # bounded solve writes the same task rows of G again, and every variable is free in both)
         project_null_into(sc.G[:k], every, sc.unit, sc.dq_f, index, sc.null_work)
         return
     # Foresight: the direction and the previous step's part along the null space, on one factor.
@@ -648,7 +650,8 @@ def _redundancy_stage(
         objective_gradient_into(kind, st.q, st.posture, pr.lower, pr.upper, s[S_MARGIN], sc.candidate)
         for j in range(n):
             sc.candidate[j] *= -s[S_GAIN] * wq[j]
-        if project_null_into(sc.G[:k], every, sc.candidate, u, index, sc.null_work) <= k:
+        # (G's task rows and the free set are those the self-motion stage factored: see there)
+        if project_null_into(sc.G[:k], every, sc.candidate, u, index, sc.null_work, True) <= k:
             return
     change = sc.candidate
     f = 1.0
