@@ -223,7 +223,7 @@ def test_a_redundant_arm_at_a_limit_moves_to_a_solution_sooner_than_its_nearest(
         return out
 
     monkeypatch.setattr(core.Controller, "_search", recorded)
-    ctrl, Q = _run(robot, case)
+    _, Q = _run(robot, case)
     target, q, best = found[0]
     assert best is not None
     T = robot.fk(best)

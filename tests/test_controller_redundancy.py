@@ -54,6 +54,22 @@ def test_the_projection_is_the_dense_null_space_projector(n, rng):
         assert np.all(out[state != FREE] == 0.0)
 
 
+def test_a_projection_on_the_kept_factor_is_the_dense_projection_of_its_vector(rng):
+    # The controller projects two vectors on the null space of the same rows in a cycle (the last
+    # step's self-motion, then the objective's gradient) and factors once: the second call on the
+    # factor the first left gives the dense projection of its own vector.
+    n = 7
+    for _ in range(20):
+        G = rng.normal(size=(6, n))
+        state = np.full(n, FREE, dtype=np.int64)
+        index, work = np.empty(n, dtype=np.int64), np.empty(null_work_size(6, n))
+        out = np.empty(n)
+        project_null_into(G, state, rng.normal(size=n), out, index, work)
+        v = rng.normal(size=n)
+        assert project_null_into(G, state, v, out, index, work, True) == n
+        np.testing.assert_allclose(out, _dense_null_projection(G, state == FREE) @ v, atol=1e-12)
+
+
 def test_no_null_space_without_more_free_joints_than_rows(rng):
     G = rng.normal(size=(6, 7))
     state = np.full(7, FREE, dtype=np.int64)

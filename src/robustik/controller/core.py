@@ -1008,8 +1008,9 @@ class Controller:
         the command's family (:meth:`_search_poses`): one for each pose from the current
         configuration, then :data:`_RECOVERY_RESTARTS` more from starts drawn around it (normal, a
         quarter of each joint's range as the deviation, clipped to the limits), for the poses in
-        turn, with fewer iterations each (:data:`_RECOVERY_ITERATIONS`); of the solutions that reach the command in the task's rows, the
-        one the joints reach soonest (the largest ``|dq_i| / max_speed_i`` is least) wins. When none
+        turn, with fewer iterations each (:data:`_RECOVERY_ITERATIONS`); of the solutions that
+        reach the command in the task's rows, the one the joints reach soonest (the largest
+        ``|dq_i| / max_speed_i`` is least) wins. When none
         reaches it (a command out of reach, or one the restarts missed), the configuration of least
         weighted task error found wins if its squared error is at most :data:`_RECOVERY_GAIN` of
         the current one: the arm leaves a local minimum of the error for a much lower one. The
@@ -1098,7 +1099,9 @@ class Controller:
             else:
                 start = np.clip(q + spread * draw.standard_normal(q.shape[0]), lower, upper)
                 iterations = _RECOVERY_ITERATIONS[1]
-            result = ik(self.robot, pose, q0=start, seed=seed + attempt, max_iter=iterations, secondary=secondary)
+            result = ik(
+                self.robot, pose, q0=start, seed=seed + attempt, max_iter=iterations, secondary=secondary
+            )
             candidate = self._nearest_turn(result.q, q)
             e = _task_error(self.robot.fk(candidate), target, mask, tool)
             if np.linalg.norm(e[:3]) <= _REACHED[0] and np.linalg.norm(e[3:]) <= _REACHED[1]:
