@@ -208,8 +208,9 @@ def test_a_masked_task_stuck_at_a_limit_recovers_to_its_command(task, start, mon
 def test_a_redundant_arm_at_a_limit_moves_to_a_solution_sooner_than_its_nearest(monkeypatch):
     # The Panda through the hard run: the tool twist stops the wrist roll at its upper limit, 0.4 rad
     # short. IK from the stuck configuration lands on the nearest point of the self-motion, where
-    # the roll turns 5 rad back (2 s at its speed limit, longer than the hold); the search's other
-    # starts find one the joints reach sooner, and the arm ends the hold exact.
+    # the roll turns 5.1 rad back (1.96 s at its speed limit: more than the 2 s hold leaves after the
+    # 0.1 s the stuck detection waits); the search's other starts find one the joints reach sooner,
+    # and the arm ends the hold exact.
     from robustik.ik import ik
 
     robot = robots.get("panda")

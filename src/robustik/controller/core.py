@@ -104,10 +104,10 @@ _F64 = np.dtype(np.float64)
 _SCALED_TIP_SPEEDS = (1.0, 2.0)
 _VELOCITY_TIME = 0.1  # [s] the time constant of the command velocity's estimate
 _RECOVERY_ATTEMPTS = 6  # the poses of a command's family that the recovery solves for (free rows)
-# After the solves from the arm's configuration, this many more from starts drawn around it (a
-# quarter of each joint's range as the deviation), with fewer iterations each: a redundant arm's
-# solve from where it is lands on the nearest point of the self-motion, which is rarely the one
-# the joints reach soonest.
+# For the full task, after the solve from the arm's configuration, this many more from starts drawn
+# around it (a quarter of each joint's range as the deviation), with fewer iterations each: a
+# redundant arm's solve from where it is lands on the nearest point of the self-motion, which is
+# rarely the one the joints reach soonest.
 _RECOVERY_RESTARTS = 12
 _RECOVERY_ITERATIONS = (400, 100)  # IK iterations from the configuration, from a drawn start
 # A configuration that does not reach the command is moved to only when its weighted squared error
@@ -1006,9 +1006,9 @@ class Controller:
 
         Position-IK solves for the command itself or, for a task with rotations free, for poses of
         the command's family (:meth:`_search_poses`): one for each pose from the current
-        configuration, then :data:`_RECOVERY_RESTARTS` more from starts drawn around it (normal, a
-        quarter of each joint's range as the deviation, clipped to the limits), for the poses in
-        turn, with fewer iterations each (:data:`_RECOVERY_ITERATIONS`); of the solutions that
+        configuration, and for the full task (one pose) :data:`_RECOVERY_RESTARTS` more from starts
+        drawn around it (normal, a quarter of each joint's range as the deviation, clipped to the
+        limits), with fewer iterations each (:data:`_RECOVERY_ITERATIONS`); of the solutions that
         reach the command in the task's rows, the one the joints reach soonest (the largest
         ``|dq_i| / max_speed_i`` is least) wins. When none
         reaches it (a command out of reach, or one the restarts missed), the configuration of least
@@ -1092,7 +1092,10 @@ class Controller:
         lower, upper = self.robot.lower, self.robot.upper
         spread = np.where(np.isfinite(upper - lower), 0.25 * (upper - lower), 0.5 * math.pi)
         draw = np.random.default_rng(seed)
-        for attempt in range(len(poses) + _RECOVERY_RESTARTS):
+        # (the drawn starts for the full task only: a task with rows free already solves for six
+        # poses of the command's family, and the starts changed none of its recoveries)
+        restarts = _RECOVERY_RESTARTS if len(poses) == 1 else 0
+        for attempt in range(len(poses) + restarts):
             pose = poses[attempt % len(poses)]
             if attempt < len(poses):
                 start, iterations = q, _RECOVERY_ITERATIONS[0]
