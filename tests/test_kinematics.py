@@ -314,3 +314,40 @@ def test_batch_blocks_match_single_with_prismatic_and_oblique_axes(count, rng):
     wrapped = Q.copy()
     wrapped[:, 2] = np.remainder(wrapped[:, 2], 2 * math.pi)
     np.testing.assert_allclose(robot.fk(wrapped), T, atol=1e-9)  # 2.5e5 rad carries ~3e-11 rad of rounding
+
+
+_BATCH_SCRIPT = """
+import sys
+import numpy as np
+from robustik import robots
+robot = robots.get("panda")
+Q = np.random.default_rng(0).uniform(robot.lower, robot.upper, (500, robot.n))
+T, J = robot.fk_jacobian(Q)
+np.savez(sys.argv[1], T=T, J=J)
+"""
+
+
+def test_a_batch_is_the_same_bit_for_bit_whether_its_kernel_was_compiled_or_loaded(tmp_path):
+    # numba optimises a parallel kernel compiled in the process otherwise than the same kernel loaded
+    # from its cache; with reassociation allowed the batch's last bits then depended on which (221 of
+    # 8,000 pose entries and 1,233 of 21,000 Jacobian entries of this batch differed). The first
+    # process compiles into an empty cache, the second loads it.
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, ROBUSTIK_CACHE_DIR=str(tmp_path / "cache"))
+    for name in ("compiled", "loaded"):
+        subprocess.run(
+            [sys.executable, "-c", _BATCH_SCRIPT, str(tmp_path / f"{name}.npz")], env=env, check=True
+        )
+    compiled, loaded = np.load(tmp_path / "compiled.npz"), np.load(tmp_path / "loaded.npz")
+    np.testing.assert_array_equal(compiled["T"], loaded["T"])
+    np.testing.assert_array_equal(compiled["J"], loaded["J"])
+    # and the batch agrees with the kinematics of each configuration to rounding
+    robot = robots.get("panda")
+    Q = np.random.default_rng(0).uniform(robot.lower, robot.upper, (500, robot.n))
+    for i in (0, 249, 499):
+        T, J = robot.fk_jacobian(Q[i])
+        np.testing.assert_allclose(loaded["T"][i], T, atol=1e-14)
+        np.testing.assert_allclose(loaded["J"][i], J, atol=1e-14)

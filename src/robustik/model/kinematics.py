@@ -393,7 +393,12 @@ def _batch_coupled(frames: FloatArray, Q: FloatArray, T: FloatArray, J: FloatArr
         _chain_coupled(frames, Q[i], T[i], J[min(i, last_j)], A[min(i, last_a)])
 
 
-@nb.njit(cache=True, parallel=True, fastmath=_FASTMATH)
+# Without "reassoc": numba optimises a parallel kernel compiled in this process otherwise than the
+# same kernel loaded from its cache, and with reassociation allowed the two gave different results
+# (17,572 of 48,000 entries of an xArm7 batch, in the last bits; the chain walk of one configuration
+# agreed). Without it the batch is the same bit for bit either way, and equals the walk of one
+# configuration on the machine these figures come from; its speed is the same.
+@nb.njit(cache=True, parallel=True, fastmath=_FASTMATH - {"reassoc"})
 def chain_batch(frames: FloatArray, Q: FloatArray, T: FloatArray, J: FloatArray, A: FloatArray) -> None:
     """A batch: ``Q`` (N, n), ``T`` (N, 4, 4), ``J`` (N, 6, n) and ``A`` (N, n, 6).
 
