@@ -304,10 +304,10 @@ def _compiled_step(frames: FloatArray, buffers: tuple[npt.NDArray[np.generic], .
     """The compiled step for these argument types, called without numba's dispatch (or the dispatcher).
 
     A numba dispatcher finds the compiled version for its arguments' types on every call (about
-    0.4 us of a 5 us step, with eight arrays). The controller's arguments never change type: its
-    buffers are its own, and a command reaches the call only as a C-contiguous 2-d float64 array
-    (anything else is converted first; the step itself refuses a shape other than (4, 4), and only
-    reads the command, so a read-only one is as good). So the version compiled for them (by
+    0.4 us of a 5 us step, with the eight arrays it then took). The controller's arguments never
+    change type: its buffers are its own, and a command reaches the call only as a C-contiguous
+    2-d float64 array (anything else is converted first; the step itself refuses a shape other
+    than (4, 4), and only reads the command, so a read-only one is as good). So the version compiled for them (by
     :meth:`Controller._warm_up`) is called directly; where numba does not expose it, the dispatcher.
     """
     try:
@@ -531,9 +531,12 @@ class Controller:
         self._kernel = self.scheme.kernel  # type: ignore[attr-defined]
         self._callables = isinstance(self.scheme, Paper) and bool(self.scheme.callables)
         # The buffers of the compiled step, and their named views.
-        self._params = np.zeros(kernel.params_size(n))
-        self._state = np.zeros(kernel.state_size(n))
-        self._scratch = np.zeros(kernel.scratch_size(n))
+        # The state, the scratch and the parameters in one array (the compiled step's one argument
+        # for the three), each a view of its part.
+        a = kernel.state_size(n)
+        b = a + kernel.scratch_size(n)
+        self._floats = np.zeros(b + kernel.params_size(n))
+        self._state, self._scratch, self._params = self._floats[:a], self._floats[a:b], self._floats[b:]
         self._iscratch = np.zeros(kernel.int_scratch_size(n), dtype=np.int64)
         pr = kernel.params_views(self._params, n)
         pr.lower[:] = robot.lower
@@ -605,7 +608,7 @@ class Controller:
         self._pr = pr
         self._ready = False
         # The compiled step's arguments after the command, and the step itself (see _compiled_step).
-        self._buffers = (self._state, self._scratch, self._iscratch, self._params, *self._kernel)
+        self._buffers = (self._floats, self._iscratch, *self._kernel)
         self._warm_up()
         self._control_cycle = _compiled_step(self._frames, self._buffers)
 

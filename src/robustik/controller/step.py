@@ -291,11 +291,13 @@ class Params(NamedTuple):
 _TASK_VECTORS = 11  # the six-entry vectors of the task at the end of the scratch
 
 
+@nb.njit(cache=True)
 def state_size(n: int) -> int:
     """Length of the state buffer for n joints."""
     return 15 * n + 16 + MEMORY + 6 + PROBE
 
 
+@nb.njit(cache=True)
 def scratch_size(n: int) -> int:
     """Length of the scratch buffer for n joints."""
     work = wdls_work_size(6, n) + lsq_work_size(7, n) + null_work_size(6, n) + foresight_work_size(n)
@@ -1079,10 +1081,8 @@ def _compiled_uncounted(function: _F) -> _F:
 def control_cycle(
     frames: FloatArray,
     Tt: FloatArray,
-    state: FloatArray,
-    scratch: FloatArray,
+    buffer: FloatArray,
     iscratch: IntArray,
-    params: FloatArray,
     ints: IntArray,
     floats: FloatArray,
 ) -> int:
@@ -1091,10 +1091,11 @@ def control_cycle(
     Args:
         frames: The robot's normalised chain (``Robot._frames``).
         Tt: (4, 4) the command.
-        state: The state buffer (:class:`State`), updated when the step commits.
-        scratch: The scratch buffer (:class:`Scratch`).
+        buffer: The state (:class:`State`, :func:`state_size` entries; updated when the step
+            commits), the scratch (:class:`Scratch`, :func:`scratch_size`) and the parameters
+            (:class:`Params`), one after the other: one array for the three, since each array
+            argument costs the call about 65 ns to unpack.
         iscratch: The int64 scratch (:func:`int_scratch_size`).
-        params: The parameter buffer (:class:`Params`).
         ints: The scheme's int buffer.
         floats: The scheme's float buffer (its state is updated).
 
@@ -1102,9 +1103,11 @@ def control_cycle(
         The step's flags (>= 0), or minus a code of :mod:`robustik.controller.task` (nothing changed).
     """
     n = iscratch.shape[0] // 5  # the chain's variables (fewer than its joints with mimic joints)
-    st = state_views(state, n)
-    sc = scratch_views(scratch, n)
-    pr = params_views(params, n)
+    a = state_size(n)
+    b = a + scratch_size(n)
+    st = state_views(buffer[:a], n)
+    sc = scratch_views(buffer[a:b], n)
+    pr = params_views(buffer[b:], n)
     vstate = iscratch[:n]
     index = iscratch[n : 2 * n]
     which = iscratch[2 * n : 4 * n]
