@@ -307,8 +307,9 @@ def _compiled_step(frames: FloatArray, buffers: tuple[npt.NDArray[np.generic], .
     0.4 us of a 5 us step, with the eight arrays it then took). The controller's arguments never
     change type: its buffers are its own, and a command reaches the call only as a C-contiguous
     2-d float64 array (anything else is converted first; the step itself refuses a shape other
-    than (4, 4), and only reads the command, so a read-only one is as good). So the version compiled for them (by
-    :meth:`Controller._warm_up`) is called directly; where numba does not expose it, the dispatcher.
+    than (4, 4), and only reads the command, so a read-only one is as good). So the version
+    compiled for them (by :meth:`Controller._warm_up`) is called directly; where numba does not
+    expose it, the dispatcher.
     """
     try:
         import numba
