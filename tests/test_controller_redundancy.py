@@ -193,3 +193,34 @@ def test_the_foresight_score_matches_its_definition(rng):
             np.ones(robot.n), work, False,
         )  # fmt: skip
         assert got == pytest.approx(_score(robot, q, velocity, wx, speed, accel, 0.25, 1.0, 0.3), rel=1e-9)
+
+
+@pytest.mark.parametrize("objective", ["posture", "mid"])
+def test_a_controllers_objective_moves_the_arm_in_the_null_space_of_its_task(objective):
+    # Without refinement an undamped step inside its box is the bounded task step plus the
+    # objective's motion: J dq must equal the task step dx, so the objective's part is in the null
+    # space of the task's Jacobian at the step's start. (Its projection reuses the factor that the
+    # self-motion stage formed in the same cycle: a factor of other rows would move the task.)
+    from robustik import Controller
+    from robustik.controller.redundancy import MidRange, Posture
+
+    robot = robots.get("panda")
+    redundancy = Posture(gain=5.0) if objective == "posture" else MidRange(gain=5.0)
+    ctrl = Controller(robot, redundancy=redundancy, refine=0)
+    q0 = np.array([0.3, -0.4, 0.2, -1.9, 0.1, 1.6, 0.5])
+    ctrl.reset(q0)
+    T0 = robot.fk(q0)
+    checked = moved = 0
+    for i in range(300):
+        T = T0.copy()
+        T[:3, 3] += 0.12 * np.array([math.sin(0.003 * i), 1.0 - math.cos(0.003 * i), 0.3 * math.sin(0.0015 * i)])
+        q_before = ctrl.q
+        ctrl.step(T)
+        record = ctrl.last
+        if ctrl.flags or record.damping != 0.0:
+            continue
+        _, J = robot.fk_jacobian(q_before)
+        np.testing.assert_allclose(J @ record.dq, record.dx, atol=1e-12)
+        checked += 1
+        moved += bool(np.linalg.norm(record.dq - np.linalg.pinv(J) @ record.dx) > 1e-6)
+    assert checked > 200 and moved > 100, (checked, moved)
