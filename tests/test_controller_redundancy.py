@@ -213,7 +213,8 @@ def test_a_controllers_objective_moves_the_arm_in_the_null_space_of_its_task(obj
     checked = moved = 0
     for i in range(300):
         T = T0.copy()
-        T[:3, 3] += 0.12 * np.array([math.sin(0.003 * i), 1.0 - math.cos(0.003 * i), 0.3 * math.sin(0.0015 * i)])
+        a = 0.003 * i
+        T[:3, 3] += 0.12 * np.array([math.sin(a), 1.0 - math.cos(a), 0.3 * math.sin(0.5 * a)])
         q_before = ctrl.q
         ctrl.step(T)
         record = ctrl.last
