@@ -1093,19 +1093,16 @@ class Controller:
         secondary: Literal["q0", "none"] = "q0" if self.robot.n > 6 else "none"  # near q on the self-motion
         best, soonest = None, math.inf
         nearer, least = None, math.inf
-        lower, upper = self.robot.lower, self.robot.upper
-        spread = np.where(np.isfinite(upper - lower), 0.25 * (upper - lower), 0.5 * math.pi)
-        draw = np.random.default_rng(seed)
-        # (the drawn starts for the full task only: a task with rows free already solves for six
-        # poses of the command's family, and the starts changed none of its recoveries)
-        restarts = _RECOVERY_RESTARTS if len(poses) == 1 else 0
-        for attempt in range(len(poses) + restarts):
-            pose = poses[attempt % len(poses)]
-            if attempt < len(poses):
-                start, iterations = q, _RECOVERY_ITERATIONS[0]
-            else:
+        attempts = [(pose, q, _RECOVERY_ITERATIONS[0]) for pose in poses]
+        if len(poses) == 1:  # drawn starts for the full task only: a task with rows free solves for
+            # six poses of the command's family already, and the starts changed none of its recoveries
+            lower, upper = self.robot.lower, self.robot.upper
+            spread = np.where(np.isfinite(upper - lower), 0.25 * (upper - lower), 0.5 * math.pi)
+            draw = np.random.default_rng(seed)
+            for _ in range(_RECOVERY_RESTARTS):
                 start = np.clip(q + spread * draw.standard_normal(q.shape[0]), lower, upper)
-                iterations = _RECOVERY_ITERATIONS[1]
+                attempts.append((poses[0], start, _RECOVERY_ITERATIONS[1]))
+        for attempt, (pose, start, iterations) in enumerate(attempts):
             result = ik(
                 self.robot, pose, q0=start, seed=seed + attempt, max_iter=iterations, secondary=secondary
             )

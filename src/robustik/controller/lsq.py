@@ -102,6 +102,20 @@ def factor_floored(M: FloatArray, C: FloatArray, m: int) -> None:
 
 
 @nb.njit(cache=True)
+def gram_free_rows_into(G: FloatArray, index: npt.NDArray[np.int64], nf: int, M: FloatArray) -> None:
+    """``M`` (k x k, row-major): ``G_F G_F^T`` of the free columns ``index[:nf]`` of the (k, n) ``G``."""
+    k = G.shape[0]
+    for i in range(k):
+        for p in range(i + 1):
+            s = 0.0
+            for a in range(nf):
+                j = index[a]
+                s += G[i, j] * G[p, j]
+            M[i * k + p] = s
+            M[p * k + i] = s
+
+
+@nb.njit(cache=True)
 def substitute(C: FloatArray, m: int, y: FloatArray) -> None:
     """Solve ``C C^T x = y`` in place (C lower triangular, row-major m x m)."""
     for i in range(m):
@@ -150,14 +164,8 @@ def _solve_free(
         r[i] = s
     if nf > k:
         # (17) on the free columns: P = G_F G_F^T + alpha I, y = P^-1 r, z_F = G_F^T y.
+        gram_free_rows_into(G, index, nf, M)
         for i in range(k):
-            for p in range(i + 1):
-                s = 0.0
-                for a in range(nf):
-                    j = index[a]
-                    s += G[i, j] * G[p, j]
-                M[i * k + p] = s
-                M[p * k + i] = s
             M[i * k + i] += alpha
         factor_floored(M, C, k)
         for i in range(k):

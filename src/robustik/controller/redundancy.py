@@ -31,7 +31,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from robustik.controller.lsq import FREE, factor_floored, substitute
+from robustik.controller.lsq import FREE, factor_floored, gram_free_rows_into, substitute
 from robustik.spatial import FloatArray
 
 __all__ = [
@@ -160,22 +160,15 @@ def project_null_into(
     M = work[: k * k]
     C = work[k * k : 2 * k * k]
     y = work[2 * k * k : 2 * k * k + k]
+    if not factored:
+        gram_free_rows_into(G, index, nf, M)
+        factor_floored(M, C, k)
     for i in range(k):
-        if not factored:
-            for p in range(i + 1):
-                s = 0.0
-                for a in range(nf):
-                    j = index[a]
-                    s += G[i, j] * G[p, j]
-                M[i * k + p] = s
-                M[p * k + i] = s
         s = 0.0
         for a in range(nf):
             j = index[a]
             s += G[i, j] * v[j]
         y[i] = s
-    if not factored:
-        factor_floored(M, C, k)
     substitute(C, k, y)
     for a in range(nf):
         j = index[a]
