@@ -746,6 +746,74 @@ def test_the_certificate_of_the_smallest_singular_value_against_numpy(shape, rng
     assert not singular_values_above(A, 0.0, M)
 
 
+@pytest.mark.parametrize("shape", [(6, 6), (6, 7), (3, 6), (6, 5), (2, 2), (1, 4)])
+def test_the_smallest_singular_value_by_inverse_iteration_against_numpy(shape, rng):
+    """Where it answers, sigma_min^2 to within 1e-6 of itself plus twice the rounding margin (1e-12 of
+    the trace); -1 (the caller then takes the SVD) only where the next singular value is within a
+    factor of 3 (10 from a start orthogonal to the vector sought, which it still finds; near a
+    singularity, where it is used, the gap is far wider)."""
+    from robustik.schemes.kernel import smallest_singular_value
+
+    k, n = shape
+    m = min(k, n)
+    M, gram, y = np.empty(m * m), np.empty(m * m), np.empty(m)
+    answered = attempts = 0
+    for scale in (1.0, 0.3, 1e-2, 1e-5, 1e-9, 0.0):
+        for pair in (None, 1.0001, 1.5):
+            if pair is not None and m < 2:
+                continue
+            A = rng.normal(size=shape)
+            U, s, Vt = np.linalg.svd(A, full_matrices=False)
+            s[-1] = scale * s[0]
+            if pair is not None:
+                s[-2] = min(pair * s[-1], s[0]) if scale > 0.0 else 1e-3 * s[0]
+            A = (U * s) @ Vt
+            values = np.linalg.svd(A, compute_uv=False)
+            exact = values[-1]
+            gap = values[-2] / max(exact, 1e-300) if m > 1 else math.inf
+            margin = 1e-12 * np.sum(values**2)
+            orthogonal = (U[:, -2] if k <= n else Vt[-2]) if m > 1 else np.ones(m)
+            for start, close in ((np.zeros(m), 3.0), (orthogonal, 10.0)):
+                x = start.copy()
+                d = smallest_singular_value(A, M, gram, x, y)
+                attempts += 1
+                if d < 0.0:
+                    assert d == -1.0 and gap < close, (scale, pair)  # only the next one close above
+                    continue
+                answered += 1
+                assert abs(d**2 - exact**2) <= 1e-6 * d**2 + 2.0 * margin, (scale, pair)
+    assert answered >= attempts / 2
+
+
+def test_the_conditioning_scheme_damps_as_the_smallest_singular_value_says_without_its_svd():
+    """The controller's default (no region weights a joint): through and out of the UR5's wrist
+    singularity its conditioning damping is (22) of numpy's smallest singular value, while the damped
+    updates leave every singular value to a read (so no SVD ran); read, the distances and each
+    region's damping are numpy's and (22) of each."""
+    from robustik.schemes.kernel import P_DEFERRED
+
+    robot = robots.get("ur5")
+    scheme = SingularValues.conditioning(robot)
+    edge = scheme.edge
+    alpha0 = edge * edge
+    q0 = np.array([0.3, -1.2, 1.4, -0.8, 0.6, 0.4])
+    damped = 0
+    for x in np.concatenate([np.linspace(0.0, 0.62, 200), np.linspace(0.62, 0.0, 200)]):
+        q = q0 - np.array([0.0, 0.0, 0.0, 0.0, x, 0.0])  # the wrist's fifth joint to 0 and back
+        J = robot.jacobian(q)
+        scheme.update(q, J, None)
+        s = np.linalg.svd(scheme.wx[:, None] * J, compute_uv=False)
+        expected = alpha0 * (1 - (s[-1] / edge) ** 2) if s[-1] < edge else 0.0
+        assert scheme.conditioning_damping == pytest.approx(expected, rel=1e-9, abs=1e-12 * alpha0)
+        if expected > 0.0:
+            damped += 1
+            assert scheme._views.params[P_DEFERRED] != 0.0  # the SVD was left out
+        np.testing.assert_allclose(scheme.distances, s, rtol=1e-6, atol=1e-3 * edge)
+        each = np.where(s < edge, alpha0 * (1 - (np.minimum(s, edge) / edge) ** 2), 0.0)
+        np.testing.assert_allclose(scheme.region_damping, each, rtol=1e-6, atol=1e-9 * alpha0)
+    assert damped > 20
+
+
 def _ramp_oracle(d: float, d_prev: float, edge: float, u: float, step: float) -> float:
     """The direction-aware ramp of a region as documented (the exact previous distance)."""
     r = min(d / edge, 1.0)

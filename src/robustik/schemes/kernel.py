@@ -51,6 +51,7 @@ from robustik.schemes.equations import (
     all_finite,
     combine_into,
     limit_ramps_into,
+    singular_damping,
     singular_region_into,
 )
 from robustik.schemes.regions import GIVEN, region_distance
@@ -384,24 +385,10 @@ def _work_views(work: FloatArray, k: int, n: int) -> tuple[FloatArray, ...]:
 
 
 @nb.njit(cache=True)
-def singular_values_above(G: FloatArray, bound: float, M: FloatArray) -> bool:
-    r"""Whether every singular value of G (k, n) is certainly at least ``bound``; no allocation.
+def _gram_into(G: FloatArray, M: FloatArray) -> float:
+    """The smaller Gram matrix of G (``G G^T`` or ``G^T G``, m x m, row-major) into ``M``; its trace.
 
-    The Cholesky factorization of the smaller Gram matrix (:math:`G G^T` or :math:`G^T G`, m x m)
-    less :math:`\text{bound}^2 I` exists exactly when its smallest eigenvalue, the smallest singular
-    value squared, is above :math:`\text{bound}^2`; the shift includes a rounding margin
-    (:data:`_GRAM_ROUNDING` times the trace), so that a factorization that completes in floating
-    point proves the bound. About m^2 (n + m / 3) flops, a quarter of one Jacobi sweep's (the warm
-    SVD it stands in for takes a product with the previous vectors and one or two sweeps).
-
-    Args:
-        G: (k, n) matrix.
-        bound: >= 0.
-        M: (m m,) work, m = min(k, n); receives the factor (row-major).
-
-    Returns:
-        True only if the smallest of the min(k, n) singular values is >= ``bound`` (False may also
-        mean that it is within the rounding margin of it, or that G holds NaN).
+    Only the lower triangle is written (what :func:`~robustik.wdls.cholesky_in_place` reads).
     """
     k, n = G.shape
     m = min(k, n)
@@ -422,10 +409,135 @@ def singular_values_above(G: FloatArray, bound: float, M: FloatArray) -> bool:
                     acc += G[p, i] * G[p, j]
                 M[i * m + j] = acc
             trace += M[i * m + i]
+    return trace
+
+
+@nb.njit(cache=True)
+def singular_values_above(G: FloatArray, bound: float, M: FloatArray) -> bool:
+    r"""Whether every singular value of G (k, n) is certainly at least ``bound``; no allocation.
+
+    The Cholesky factorization of the smaller Gram matrix (:math:`G G^T` or :math:`G^T G`, m x m)
+    less :math:`\text{bound}^2 I` exists exactly when its smallest eigenvalue, the smallest singular
+    value squared, is above :math:`\text{bound}^2`; the shift includes a rounding margin
+    (:data:`_GRAM_ROUNDING` times the trace), so that a factorization that completes in floating
+    point proves the bound. About m^2 (n + m / 3) flops, a quarter of one Jacobi sweep's (the warm
+    SVD it stands in for takes a product with the previous vectors and one or two sweeps).
+
+    Args:
+        G: (k, n) matrix.
+        bound: >= 0.
+        M: (m m,) work, m = min(k, n); receives the factor (row-major).
+
+    Returns:
+        True only if the smallest of the min(k, n) singular values is >= ``bound`` (False may also
+        mean that it is within the rounding margin of it, or that G holds NaN).
+    """
+    m = min(G.shape[0], G.shape[1])
+    trace = _gram_into(G, M)
     shift = bound * bound + _GRAM_ROUNDING * trace
     for i in range(m):
         M[i * m + i] -= shift
     return cholesky_in_place(M, m)
+
+
+# Inverse iteration for the smallest singular value: it stops when the residual of the iterate is
+# below this fraction of the Rayleigh quotient (the quotient is then accurate to about its square
+# over the relative gap to the next eigenvalue), after at most _INVERSE_STEPS solves.
+_INVERSE_RESIDUAL = 1e-5
+_INVERSE_STEPS = 8
+# The certificate of the result: the Gram matrix less the estimate, less this fraction of it (or
+# the rounding margin, if larger), must factor.
+_INVERSE_CERTIFIED = 1e-6
+
+
+@nb.njit(cache=True)
+def smallest_singular_value(
+    G: FloatArray, M: FloatArray, gram: FloatArray, x: FloatArray, y: FloatArray
+) -> float:
+    r"""The smallest of the min(k, n) singular values of G (k, n), its square certified; -1 where not found.
+
+    :math:`\lambda = \sigma_{\min}^2` is the smallest eigenvalue of the smaller Gram matrix (as
+    :func:`singular_values_above`). Inverse iteration: each step solves :math:`M y = x` with the
+    Cholesky factor of M and takes the Rayleigh quotient :math:`1 / x^T y` (unit x), an upper bound
+    of :math:`\lambda` that converges by about :math:`(\sigma_{\min} / \sigma_{\text{next}})^4` a
+    step: two to four solves near a singularity, where it is used, from the last call's vector
+    (``x``: the start, with a fixed vector of no special direction added, so that it is never
+    orthogonal to the one sought). A Cholesky factorization of M less the estimate less
+    :math:`\delta = \max(10^{-6} \lambda, \mu)` (:math:`\mu` the rounding margin,
+    :data:`_GRAM_ROUNDING` times the trace) then proves that no eigenvalue lies lower: :math:`\lambda`
+    is certain to within :math:`\delta + \mu` below the estimate. That is an absolute accuracy in
+    :math:`\sigma^2`, which is what a damping needs: (22) is linear in it. (The Gram matrix squares
+    the condition number, so a :math:`\sigma_{\min}` far below :math:`10^{-3}` of the largest is
+    not resolved relatively; an estimate below :math:`\mu` is returned as it is.) Where the
+    iteration has not settled in :data:`_INVERSE_STEPS` or the certificate fails (the next singular
+    value close above) the result is -1, and the caller takes a full SVD. No allocation.
+
+    Args:
+        G: (k, n) matrix (finite).
+        M: (m m,) work, m = min(k, n).
+        gram: (m m,) work (the Gram matrix, kept for the certificate).
+        x: (>= m,) the start vector (read) and the last iterate (written).
+        y: (>= m,) work.
+
+    Returns:
+        sigma_min >= 0 (0 where the Gram matrix is singular to rounding), or -1.
+    """
+    m = min(G.shape[0], G.shape[1])
+    margin = _GRAM_ROUNDING * _gram_into(G, M)
+    for i in range(m * m):
+        gram[i] = M[i]
+    if not cholesky_in_place(M, m):
+        return 0.0  # sigma_min^2 is within the rounding of the Gram matrix
+    norm = 0.0
+    for i in range(m):
+        xi = x[i] if math.isfinite(x[i]) else 0.0
+        x[i] = xi + 1e-3 * (1.0 + 0.61803398875 * i) / m
+        norm += x[i] * x[i]
+    scale = 1.0 / math.sqrt(norm)
+    for i in range(m):
+        x[i] *= scale
+    estimate = math.inf
+    settled = False
+    for _ in range(_INVERSE_STEPS):
+        for i in range(m):  # y = M^-1 x: L z = x, then L^T y = z
+            t = x[i]
+            for p in range(i):
+                t -= M[i * m + p] * y[p]
+            y[i] = t / M[i * m + i]
+        for i in range(m - 1, -1, -1):
+            t = y[i]
+            for p in range(i + 1, m):
+                t -= M[p * m + i] * y[p]
+            y[i] = t / M[i * m + i]
+        quotient = 0.0
+        norm = 0.0
+        for i in range(m):
+            quotient += x[i] * y[i]
+            norm += y[i] * y[i]
+        if not (quotient > 0.0 and math.isfinite(norm)):
+            return -1.0
+        residual = 0.0
+        for i in range(m):
+            residual += (y[i] - quotient * x[i]) ** 2
+        estimate = 1.0 / quotient
+        scale = 1.0 / math.sqrt(norm)
+        for i in range(m):
+            x[i] = y[i] * scale
+        if residual <= (_INVERSE_RESIDUAL * quotient) ** 2:
+            settled = True
+            break
+    if estimate <= margin:
+        return math.sqrt(estimate)  # (an upper bound within the rounding of 0)
+    if not settled:
+        return -1.0
+    shift = estimate - max(_INVERSE_CERTIFIED * estimate, margin)
+    for i in range(m * m):
+        M[i] = gram[i]
+    for i in range(m):
+        M[i * m + i] -= shift
+    if not cholesky_in_place(M, m):
+        return -1.0
+    return math.sqrt(estimate)
 
 
 @nb.njit(cache=True)
@@ -456,6 +568,11 @@ def singular_values_update_into(
     below the true distance, but both are at least the edge plus the ramps' deadband, so the ramp's
     next decision (approaching when the distance falls below the previous one less the deadband) is
     the same for any distance below the edge, and outside the edge the ramp is 1 either way.
+
+    Where no region weights a joint (``w_q0s = 1``, the controller's conditioning default), the
+    damping (28) is that of the smallest singular value alone: below the certificate, that one is
+    computed by inverse iteration (:func:`smallest_singular_value`) and the others are deferred in
+    the same way; their rows hold damping 0 meanwhile, and a read gives each its own.
 
     A compiled caller with buffers of its own gets the distances of a skipped update from
     :func:`deferred_distances_into`, which needs the scheme's ``(ints, floats)``; damping and weights
@@ -514,19 +631,40 @@ def singular_values_update_into(
             for i in range(n):
                 row[WEIGHTS + i] = 1.0
     else:
-        params[P_DEFERRED] = 0.0
-        warm = params[P_MEMORY] != 0.0  # V holds an earlier update's vectors
-        jacobi_svd_into(G, V, s, warm, _FLOOR * edge, _SETTLED if warm else 0.0)  # a cold start converges
-        params[P_MEMORY] = 1.0
-        for r in range(used):
-            best = 0
-            for j in range(1, n):
-                if s[j] > s[best]:
-                    best = j
-            for i in range(n):
-                membership[i] = min(1.0, max(0.0, 2.0 * abs(V[i, best]) / threshold - 1.0))
-            singular_region_into(s[best], edge, membership, params, region_state[r])
-            s[best] = -1.0
+        # No region weights a joint (w_q0s = 1: the controller's conditioning default), so (28)
+        # needs only the largest damping of (22), that of the smallest singular value: computed
+        # alone (certified inverse iteration, from the last one's vector in s; V holds the Gram
+        # matrix meanwhile), the others deferred to a read as above. The ramps of (23) move no
+        # weight; they start afresh should a full update follow, and so does its SVD.
+        fast = used == min(k, n) and params[1] == 1.0
+        d = smallest_singular_value(G, M, V.reshape(-1), s, membership) if fast else -1.0
+        if fast:
+            params[P_MEMORY] = 0.0  # (V is not the vectors of an SVD any more)
+        if d >= 0.0:
+            params[P_DEFERRED] = k
+            for r in range(used):
+                row = region_state[r]
+                row[DISTANCE] = math.nan
+                row[DAMPING] = 0.0
+                row[SINGULAR_RAMP] = 1.0
+                row[PREVIOUS] = math.nan
+                for i in range(n):
+                    row[WEIGHTS + i] = 1.0
+            region_state[used - 1, DAMPING] = singular_damping(d, edge, params[0])
+        else:
+            params[P_DEFERRED] = 0.0
+            warm = params[P_MEMORY] != 0.0  # V holds an earlier update's vectors
+            jacobi_svd_into(G, V, s, warm, _FLOOR * edge, _SETTLED if warm else 0.0)  # a cold start converges
+            params[P_MEMORY] = 1.0
+            for r in range(used):
+                best = 0
+                for j in range(1, n):
+                    if s[j] > s[best]:
+                        best = j
+                for i in range(n):
+                    membership[i] = min(1.0, max(0.0, 2.0 * abs(V[i, best]) / threshold - 1.0))
+                singular_region_into(s[best], edge, membership, params, region_state[r])
+                s[best] = -1.0
     limit_ramps_into(q, dq_prev, joint_limits, joint_state, params[5], params[2], params[3], params[6])
     return combine_into(region_state, joint_state)
 
@@ -557,6 +695,7 @@ def deferred_distances_into(ints: IntArray, floats: FloatArray) -> None:
             if s[j] > s[best]:
                 best = j
         rs[r, DISTANCE] = s[best]
+        rs[r, DAMPING] = singular_damping(s[best], p[P_EDGE], p[0])  # (0 where the SVD was certified away)
         s[best] = -1.0
     p[P_DEFERRED] = 0.0
 
