@@ -720,3 +720,75 @@ def test_degenerate_chains_step_within_their_limits(name):
         assert np.all(np.isfinite(out)) and robot.within_limits(out)
         assert np.all(np.abs(out - q) <= ctrl.max_speed / ctrl.rate_hz * (1 + 1e-9) + 1e-300)
         q = out
+
+
+class _AlwaysCycle(Controller):
+    """A controller whose steps never take the plain path (the reference of the test below)."""
+
+    @property  # type: ignore[override]
+    def _plain(self) -> bool:
+        return False
+
+    @_plain.setter
+    def _plain(self, value: bool) -> None:
+        pass
+
+
+def test_the_plain_step_commands_what_the_general_one_does():
+    """step and step_into skip _cycle's Python while nothing but the command is in play (see
+    Controller.__setattr__); through a clutch, per-command masks, twists, a sync, a hold, a
+    rejected command and the SO-101's hard run with its recovery searches, the commands are those
+    of a controller that always goes through _cycle, bit for bit, and the plain path was taken."""
+    from robustik.sim.tracking import exact_paths, hard_run
+
+    def counting(ctrl, calls):
+        cycle = ctrl._cycle
+
+        def counted(*args, **kw):
+            calls.append(1)
+            return cycle(*args, **kw)
+
+        ctrl._cycle = counted
+        return ctrl
+
+    def scenario(cls, calls):
+        robot = robots.get("ur5")
+        path = exact_paths(robot, 1, seconds=1.5, seed=3)[0]
+        ctrl = counting(cls(robot), calls)
+        ctrl.reset(path.q0)
+        out, velocity = np.empty(6), np.empty(6)
+        Q = []
+        for i, T in enumerate(path.targets):
+            if i == 60:
+                ctrl.clutch(False)
+            if i == 90:
+                ctrl.clutch(True)
+            device = T.copy()
+            device[:3, 3] += 0.02 * (i >= 60)  # the device moved while the clutch was free
+            if i % 50 == 7:
+                Q.append(ctrl.step(device, mask=[1, 1, 1, 0, 0, 0]))
+            elif i % 2:
+                ctrl.step_into(device, out, velocity)
+                Q.append(np.concatenate([out, velocity]))
+            else:
+                Q.append(ctrl.step(device))
+        for _ in range(20):
+            Q.append(ctrl.step_twist(np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.2]), frame="tool"))
+        ctrl.sync(ctrl.q + 0.01)
+        with pytest.raises(InvalidInput):
+            ctrl.step(np.full((4, 4), np.nan))
+        Q += [ctrl.step(path.targets[-1]) for _ in range(10)]
+        Q += [ctrl.hold() for _ in range(10)]
+        so101 = robots.get("so101")
+        hard = hard_run(so101, exact_paths(so101, 4, seed=0)[0].q0)
+        arm = counting(cls(so101), calls)
+        arm.reset(hard.q0)
+        Q += [arm.step(T) for T in hard.targets]
+        assert arm.recoveries > 0
+        return np.concatenate([np.ravel(q) for q in Q])
+
+    plain_calls, general_calls = [], []
+    plain = scenario(Controller, plain_calls)
+    general = scenario(_AlwaysCycle, general_calls)
+    assert np.array_equal(plain, general)
+    assert len(plain_calls) < len(general_calls) / 2  # most steps took the plain path

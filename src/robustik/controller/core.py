@@ -99,6 +99,11 @@ DEFAULT_REDUNDANCY = Foresight()
 """The default secondary objective of a redundant arm."""
 
 _F64 = np.dtype(np.float64)
+# The state that takes a step off its plain path (see Controller._plain): any assignment to one of
+# these recomputes it.
+_PLAIN_STATE = frozenset(
+    ("_ready", "_engaged", "_anchor", "_reanchor", "_mask_overridden", "_callables", "_pending")
+)
 # [m/s, rad/s] The tip-speed bounds of the scaled (paper's) method, whose one unbounded solve needs
 # a short task step for its linearisation to hold.
 _SCALED_TIP_SPEEDS = (1.0, 2.0)
@@ -416,6 +421,8 @@ class Controller:
             >= 0 with one > 0, an unknown ``task_frame`` or ``link``.
     """
 
+    _plain: bool = False  # (see __setattr__)
+
     def __init__(
         self,
         robot: Robot,
@@ -604,6 +611,7 @@ class Controller:
         self._anchor: tuple[FloatArray, FloatArray] | None = None  # the clutch's (device, command)
         self._reanchor = False
         self._st: kernel.State = kernel.state_views(self._state, n)
+        self._q = self._st.q  # (the command, read after every step)
         self._sc: kernel.Scratch = kernel.scratch_views(self._scratch, n)
         self._sc.q_kin[:] = np.nan  # no kinematics kept from a cycle before (see Scratch.q_kin)
         self._pr = pr
@@ -612,6 +620,24 @@ class Controller:
         self._buffers = (self._floats, self._iscratch, *self._kernel)
         self._warm_up()
         self._control_cycle = _compiled_step(self._frames, self._buffers)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        object.__setattr__(self, name, value)
+        if name in _PLAIN_STATE:
+            # Whether a step is plain: ready, the clutch engaged and nothing to re-anchor, the
+            # controller's own mask, no distances to set from Python, no search under way. Such a
+            # step is the compiled call alone (step, step_into); any other goes through _cycle.
+            get = self.__dict__.get
+            plain = (
+                get("_ready", False)
+                and get("_engaged", False)
+                and get("_anchor") is None
+                and not get("_reanchor", True)
+                and not get("_mask_overridden", True)
+                and not get("_callables", True)
+                and get("_pending") is None
+            )
+            object.__setattr__(self, "_plain", plain)
 
     def __reduce_ex__(self, protocol: object) -> NoReturn:
         """A controller is not copied or pickled: build a new one with the same arguments.
@@ -738,8 +764,17 @@ class Controller:
             InvalidInput: a command that is not a finite rigid transform, or a bad mask; the state
                 is unchanged.
         """
-        self._cycle(target_pose, mask)
-        q: FloatArray = self._st.q.copy()
+        T = target_pose
+        # The plain step (see __setattr__): a C-contiguous float64 array with 4 columns has strides
+        # (32, 8), cheaper to read than its flags; the compiled step refuses another shape.
+        plain = self._plain and mask is None
+        if plain and type(T) is np.ndarray and T.dtype is _F64 and T.strides == (32, 8):
+            flags = self._control_cycle(self._frames, T, *self._buffers)
+            if flags < 0 or flags & STUCK:
+                self._settle(T, flags, None)
+        else:
+            self._cycle(target_pose, mask)
+        q: FloatArray = self._q.copy()
         return q
 
     def step_into(
@@ -769,9 +804,16 @@ class Controller:
             and velocity.flags.writeable
         ):
             raise InvalidInput(f"velocity must be a writable float64 array of shape ({n},)")
-        self._cycle(target_pose, mask)
+        T = target_pose
+        plain = self._plain and mask is None
+        if plain and type(T) is np.ndarray and T.dtype is _F64 and T.strides == (32, 8):
+            flags = self._control_cycle(self._frames, T, *self._buffers)  # the plain step (see step)
+            if flags < 0 or flags & STUCK:
+                self._settle(T, flags, None)
+        else:
+            self._cycle(target_pose, mask)
         # (an assignment, not np.copyto or np.multiply: those cost 0.6 us each here)
-        out[...] = self._st.q
+        out[...] = self._q
         if velocity is not None:
             velocity[...] = self._sc.qd  # dq * rate, from the step
 
@@ -792,7 +834,10 @@ class Controller:
             self._mask_overridden = False
         if self._callables:
             self.scheme.set_callable_distances(self._st.q)  # type: ignore[attr-defined]
-        flags = self._control_cycle(self._frames, Tt, *self._buffers)
+        self._settle(Tt, self._control_cycle(self._frames, Tt, *self._buffers), mask)
+
+    def _settle(self, Tt: FloatArray, flags: int, mask: npt.ArrayLike | None) -> None:
+        """After the compiled step: a rejected command raises, a search finishes or starts."""
         if flags < 0:
             if mask is not None:  # a rejected command changes nothing
                 self._pr.mask[:] = self.task_mask
