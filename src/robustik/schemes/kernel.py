@@ -384,7 +384,7 @@ def _work_views(work: FloatArray, k: int, n: int) -> tuple[FloatArray, ...]:
     return V, V_deferred, s, s_deferred, membership, G, M
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _gram_into(G: FloatArray, M: FloatArray) -> float:
     """The smaller Gram matrix of G (``G G^T`` or ``G^T G``, m x m, row-major) into ``M``; its trace.
 
