@@ -70,7 +70,7 @@ P_SWEEP_S = 4  # and where it was
 P_BEST_SCORE = 5  # the best score of the last finished sweep on the + side, then the - side
 P_BEST_S = 7  # and where, signed
 P_NEAR = 9  # the scores at q + h n and q - h n (the local slope along the self-motion)
-P_PHASE = 11  # which of the two is refreshed next
+P_PHASE = 11  # the cycle count of the slope's turns (which of the two is refreshed, and when)
 PROBE = 12
 """Entries of the probe's memory after the joint values."""
 

@@ -680,6 +680,14 @@ def _redundancy_stage(
     sc.out[O_NULL] = math.sqrt(speed) * s[S_RATE]  # the self-motion's speed [rad/s]
 
 
+_SLOPE_CYCLES = 2
+"""The foresight's local slope scores one of ``q +- h n`` every this many cycles, the two in turn (a
+score costs a walk of the chain and a factorization: about 0.5 us of a 7-joint step each cycle).
+On the tuning set's 7-joint arms (120 exact paths, 20 per arm and seed) scoring every cycle, every
+second and every fourth failed the same paths but one or two (20, 19 and 19 above 1 mm; the
+position and axis task 15 and 15, the position alone 25 and 25 of 100 with the UR arms)."""
+
+
 @nb.njit(cache=True, inline="always")
 def _foresight_stage(
     frames: FloatArray, Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatArray
@@ -726,24 +734,30 @@ def _foresight_stage(
             frames, Tt, st.q, st.direction, st.probe, st.velocity, sc.wk, pr.lower, pr.upper, vmax, amax,
             probe_weights, pr.ones, sc.T2, sc.J2, A0, sc.e2, st.probe_direction, sc.unit, sc.foresight_work,
         )  # fmt: skip
-    # The local slope: one of q +- h n scored per cycle (the other from the cycle before).
-    phase = 0 if mem[P_PHASE] == 0.0 else 1
-    side = 1.0 if phase == 0 else -1.0
-    for j in range(n):
-        sc.candidate[j] = st.q[j] + side * SLOPE_STEP * sc.direction[j]
+    # The local slope: one of q +- h n scored every _SLOPE_CYCLES cycles, in turn (the other kept).
+    count = int(mem[P_PHASE])
     local = 0.0
-    if not _chain(frames, sc.candidate, sc.T2, sc.J2, A0):
-        pack_jacobian_into(sc.T2, tool, sc.J2, sc.rows, k, sc.J2t)
-        to_task_frame_into(sc.T2, tool, pr.mask, st.velocity, sc.v2k)
-        pack_rows_into(sc.v2k, sc.rows, k, sc.v2k)  # (in place: rows only move forwards)
-        mem[P_NEAR + phase] = score_into(
-            sc.candidate, sc.J2t[:k], sc.v2k[:k], sc.wk[:k], pr.lower, pr.upper, vmax, amax, weights,
-            pr.ones, sc.foresight_work, False,
-        )  # fmt: skip
+    if count % _SLOPE_CYCLES == 0:
+        phase = count // _SLOPE_CYCLES
+        side = 1.0 if phase == 0 else -1.0
+        for j in range(n):
+            sc.candidate[j] = st.q[j] + side * SLOPE_STEP * sc.direction[j]
+        if not _chain(frames, sc.candidate, sc.T2, sc.J2, A0):
+            pack_jacobian_into(sc.T2, tool, sc.J2, sc.rows, k, sc.J2t)
+            to_task_frame_into(sc.T2, tool, pr.mask, st.velocity, sc.v2k)
+            pack_rows_into(sc.v2k, sc.rows, k, sc.v2k)  # (in place: rows only move forwards)
+            mem[P_NEAR + phase] = score_into(
+                sc.candidate, sc.J2t[:k], sc.v2k[:k], sc.wk[:k], pr.lower, pr.upper, vmax, amax, weights,
+                pr.ones, sc.foresight_work, False,
+            )  # fmt: skip
+            plus, minus = mem[P_NEAR], mem[P_NEAR + 1]
+            if math.isfinite(plus) and math.isfinite(minus):
+                local = -(plus - minus) / (2.0 * SLOPE_STEP)  # -dS/ds
+    else:
         plus, minus = mem[P_NEAR], mem[P_NEAR + 1]
         if math.isfinite(plus) and math.isfinite(minus):
             local = -(plus - minus) / (2.0 * SLOPE_STEP)  # -dS/ds
-    mem[P_PHASE] = 1.0 - phase
+    mem[P_PHASE] = float((count + 1) % (2 * _SLOPE_CYCLES))
     best = 0 if mem[P_BEST_SCORE] <= mem[P_BEST_SCORE + 1] else 1
     best_score = mem[P_BEST_SCORE + best]
     target = mem[P_BEST_S + best]
