@@ -736,8 +736,9 @@ def _foresight_stage(
         )  # fmt: skip
     # The local slope: one of q +- h n scored every _SLOPE_CYCLES cycles, in turn (the other kept).
     count = int(mem[P_PHASE])
-    local = 0.0
-    if count % _SLOPE_CYCLES == 0:
+    fresh = count % _SLOPE_CYCLES == 0
+    scored = not fresh  # (a cycle that scores uses the slope only if its score came out)
+    if fresh:
         phase = count // _SLOPE_CYCLES
         side = 1.0 if phase == 0 else -1.0
         for j in range(n):
@@ -750,13 +751,11 @@ def _foresight_stage(
                 sc.candidate, sc.J2t[:k], sc.v2k[:k], sc.wk[:k], pr.lower, pr.upper, vmax, amax, weights,
                 pr.ones, sc.foresight_work, False,
             )  # fmt: skip
-            plus, minus = mem[P_NEAR], mem[P_NEAR + 1]
-            if math.isfinite(plus) and math.isfinite(minus):
-                local = -(plus - minus) / (2.0 * SLOPE_STEP)  # -dS/ds
-    else:
-        plus, minus = mem[P_NEAR], mem[P_NEAR + 1]
-        if math.isfinite(plus) and math.isfinite(minus):
-            local = -(plus - minus) / (2.0 * SLOPE_STEP)  # -dS/ds
+            scored = True
+    local = 0.0
+    plus, minus = mem[P_NEAR], mem[P_NEAR + 1]
+    if scored and math.isfinite(plus) and math.isfinite(minus):
+        local = -(plus - minus) / (2.0 * SLOPE_STEP)  # -dS/ds
     mem[P_PHASE] = float((count + 1) % (2 * _SLOPE_CYCLES))
     best = 0 if mem[P_BEST_SCORE] <= mem[P_BEST_SCORE + 1] else 1
     best_score = mem[P_BEST_SCORE + best]
