@@ -745,7 +745,7 @@ def test_the_plain_step_commands_what_the_general_one_does():
         cycle = ctrl._cycle
 
         def counted(*args, **kw):
-            calls.append(1)
+            calls.append(ctrl.robot.name)
             return cycle(*args, **kw)
 
         ctrl._cycle = counted
@@ -791,4 +791,8 @@ def test_the_plain_step_commands_what_the_general_one_does():
     plain = scenario(Controller, plain_calls)
     general = scenario(_AlwaysCycle, general_calls)
     assert np.array_equal(plain, general)
-    assert len(plain_calls) < len(general_calls) / 2  # most steps took the plain path
+    # Each _cycle call is tagged with the step's arm (UR5 first): the UR5's steps before the clutch,
+    # half of them step_into, and most of the SO-101's took the plain path.
+    ur5 = sum(1 for c in plain_calls if c == "ur5"), sum(1 for c in general_calls if c == "ur5")
+    so101 = len(plain_calls) - ur5[0], len(general_calls) - ur5[1]
+    assert ur5[0] <= ur5[1] - 50 and so101[0] < so101[1] / 2, (ur5, so101)

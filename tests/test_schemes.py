@@ -814,6 +814,32 @@ def test_the_conditioning_scheme_damps_as_the_smallest_singular_value_says_witho
     assert damped > 20
 
 
+def test_the_conditioning_scheme_takes_the_svd_where_the_smallest_two_are_close(rng):
+    """Where the smallest two singular values are close (inverse iteration does not settle) the
+    update takes the full SVD, also right after updates that computed the smallest alone (their
+    Gram matrix in the SVD's vectors must not seed it); read first, each region's damping is (22)
+    of its own singular value whichever way the update went, two of them inside the edge."""
+    from robustik.schemes.kernel import P_DEFERRED
+
+    robot = robots.get("ur5")
+    scheme = SingularValues.conditioning(robot)
+    edge = scheme.edge
+    wx = np.asarray(scheme.wx)
+    q = np.array([0.3, -1.2, 1.4, -0.8, 0.6, 0.4])
+    U = np.linalg.qr(rng.normal(size=(6, 6)))[0]
+    V = np.linalg.qr(rng.normal(size=(6, 6)))[0]
+    cases = [(0.6, 0.55, False), (0.8, 0.1, True), (0.9, 0.05, True), (0.62, 0.6, False), (3.0, 0.3, True)]
+    for fifth, sixth, alone in cases:
+        s = np.array([2.0, 1.5, 1.0, 0.7, fifth * edge, sixth * edge])
+        J = (U * s) @ V.T / wx[:, None]
+        scheme.update(q, J, None)
+        assert (scheme._views.params[P_DEFERRED] != 0.0) == alone, (fifth, sixth)
+        each = np.where(s < edge, edge**2 * (1 - (np.minimum(s, edge) / edge) ** 2), 0.0)
+        np.testing.assert_allclose(scheme.region_damping, each, rtol=1e-6, atol=1e-12)  # read first
+        assert scheme.conditioning_damping == pytest.approx(each.max(), rel=1e-9)
+        np.testing.assert_allclose(scheme.distances, s, rtol=1e-6)
+
+
 def _ramp_oracle(d: float, d_prev: float, edge: float, u: float, step: float) -> float:
     """The direction-aware ramp of a region as documented (the exact previous distance)."""
     r = min(d / edge, 1.0)

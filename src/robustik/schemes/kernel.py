@@ -461,16 +461,18 @@ def smallest_singular_value(
     Cholesky factor of M and takes the Rayleigh quotient :math:`1 / x^T y` (unit x), an upper bound
     of :math:`\lambda` that converges by about :math:`(\sigma_{\min} / \sigma_{\text{next}})^4` a
     step: two to four solves near a singularity, where it is used, from the last call's vector
-    (``x``: the start, with a fixed vector of no special direction added, so that it is never
-    orthogonal to the one sought). A Cholesky factorization of M less the estimate less
+    (``x``: the start, with a fixed vector of no special direction added, so that it is not
+    orthogonal to the one sought by construction; the proof below covers an iteration that settles
+    on another eigenvalue all the same). A Cholesky factorization of M less the estimate less
     :math:`\delta = \max(10^{-6} \lambda, \mu)` (:math:`\mu` the rounding margin,
     :data:`_GRAM_ROUNDING` times the trace) then proves that no eigenvalue lies lower: :math:`\lambda`
     is certain to within :math:`\delta + \mu` below the estimate. That is an absolute accuracy in
     :math:`\sigma^2`, which is what a damping needs: (22) is linear in it. (The Gram matrix squares
     the condition number, so a :math:`\sigma_{\min}` far below :math:`10^{-3}` of the largest is
     not resolved relatively; an estimate below :math:`\mu` is returned as it is.) Where the
-    iteration has not settled in :data:`_INVERSE_STEPS` or the certificate fails (the next singular
-    value close above) the result is -1, and the caller takes a full SVD. No allocation.
+    iteration has not settled in :data:`_INVERSE_STEPS` (the next singular value close above) or
+    the certificate fails (it settled on another eigenvalue, or rounding) the result is -1, and
+    the caller takes a full SVD. No allocation.
 
     Args:
         G: (k, n) matrix (finite).

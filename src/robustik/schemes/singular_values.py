@@ -223,11 +223,30 @@ class SingularValues(RampedScheme):
         """(R,) the watched singular values of ``W_x J`` at the last update, largest first (NaN before one).
 
         An update where all of them are certainly outside the edge leaves out the SVD (nothing of
-        the damping or the weights depends on their values there); they are then computed here, at
-        the first read after that update, for the same matrix.
+        the damping or the weights depends on their values there); so does one near the edge when
+        no region weights a joint (``weight_min_singular=1``: the damping is that of the smallest
+        alone, computed by itself). They are then computed here, at the first read after that
+        update, for the same matrix.
         """
         deferred_distances_into(self._ints, self._floats)
         return super().distances
+
+    @property
+    def region_damping(self) -> FloatArray:
+        """(R,) each region's damping alpha_s of (22) at the last update (deferred ones: when read)."""
+        deferred_distances_into(self._ints, self._floats)
+        return super().region_damping
+
+    @property
+    def region_ramps(self) -> FloatArray:
+        """(R,) each region's ratio the weights (23) were computed from at the last update.
+
+        The direction-aware ramp u_s (:func:`~robustik.schemes.equations.singular_ramp`), or
+        ``min(d_s / d_0s, 1)`` with ``directional_weights=False``; 1 before the first update, and
+        1 after an update that left out the SVD with no region weighting a joint
+        (``weight_min_singular=1``), where the ramps weight nothing and are not followed.
+        """
+        return super().region_ramps
 
     def update(
         self,
