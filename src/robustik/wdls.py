@@ -262,6 +262,21 @@ def cholesky_in_place(M: FloatArray, m: int) -> bool:
 
 
 @nb.njit(cache=True)
+def substitute(C: FloatArray, m: int, y: FloatArray) -> None:
+    """Solve ``C C^T x = y`` in place (C lower triangular, row-major m x m: :func:`cholesky_in_place`'s)."""
+    for i in range(m):
+        s = y[i]
+        for p in range(i):
+            s -= C[i * m + p] * y[p]
+        y[i] = s / C[i * m + i]
+    for i in range(m - 1, -1, -1):
+        s = y[i]
+        for p in range(i + 1, m):
+            s -= C[p * m + i] * y[p]
+        y[i] = s / C[i * m + i]
+
+
+@nb.njit(cache=True)
 def _factor_floored(m: int, n: int, damping: float, work: FloatArray) -> int:
     """Factor ``P`` with ``damping``, or with the damping raised to the floor; record the damping used.
 

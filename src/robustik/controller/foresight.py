@@ -34,9 +34,10 @@ import math
 
 import numba as nb
 
-from robustik.controller.lsq import factor_floored, substitute
+from robustik.controller.lsq import factor_floored
 from robustik.model.kinematics import _chain
 from robustik.spatial import FloatArray, pose_error_into
+from robustik.wdls import substitute
 
 __all__ = [
     "FORESIGHT",

@@ -39,7 +39,7 @@ import numpy.typing as npt
 
 from robustik.errors import InvalidInput
 from robustik.spatial import FloatArray
-from robustik.wdls import DAMPING_FLOOR_REL, cholesky_in_place
+from robustik.wdls import DAMPING_FLOOR_REL, cholesky_in_place, substitute
 
 __all__ = [
     "AT_LOWER",
@@ -113,21 +113,6 @@ def gram_free_rows_into(G: FloatArray, index: npt.NDArray[np.int64], nf: int, M:
                 s += G[i, j] * G[p, j]
             M[i * k + p] = s
             M[p * k + i] = s
-
-
-@nb.njit(cache=True)
-def substitute(C: FloatArray, m: int, y: FloatArray) -> None:
-    """Solve ``C C^T x = y`` in place (C lower triangular, row-major m x m)."""
-    for i in range(m):
-        s = y[i]
-        for p in range(i):
-            s -= C[i * m + p] * y[p]
-        y[i] = s / C[i * m + i]
-    for i in range(m - 1, -1, -1):
-        s = y[i]
-        for p in range(i + 1, m):
-            s -= C[p * m + i] * y[p]
-        y[i] = s / C[i * m + i]
 
 
 @nb.njit(cache=True)

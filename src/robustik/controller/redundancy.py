@@ -31,8 +31,9 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from robustik.controller.lsq import FREE, factor_floored, gram_free_rows_into, substitute
+from robustik.controller.lsq import FREE, factor_floored, gram_free_rows_into
 from robustik.spatial import FloatArray
+from robustik.wdls import substitute
 
 __all__ = [
     "LIMIT_BARRIER",

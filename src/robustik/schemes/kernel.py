@@ -56,7 +56,7 @@ from robustik.schemes.equations import (
 )
 from robustik.schemes.regions import GIVEN, region_distance
 from robustik.spatial import FloatArray
-from robustik.wdls import cholesky_in_place, ldl_measures_into
+from robustik.wdls import cholesky_in_place, ldl_measures_into, substitute
 
 __all__ = [
     "CONDITION",
@@ -501,16 +501,9 @@ def smallest_singular_value(
     estimate = math.inf
     settled = False
     for _ in range(_INVERSE_STEPS):
-        for i in range(m):  # y = M^-1 x: L z = x, then L^T y = z
-            t = x[i]
-            for p in range(i):
-                t -= M[i * m + p] * y[p]
-            y[i] = t / M[i * m + i]
-        for i in range(m - 1, -1, -1):
-            t = y[i]
-            for p in range(i + 1, m):
-                t -= M[p * m + i] * y[p]
-            y[i] = t / M[i * m + i]
+        for i in range(m):
+            y[i] = x[i]
+        substitute(M, m, y)  # y = M^-1 x
         quotient = 0.0
         norm = 0.0
         for i in range(m):
@@ -540,6 +533,19 @@ def smallest_singular_value(
     if not cholesky_in_place(M, m):
         return -1.0
     return math.sqrt(estimate)
+
+
+@nb.njit(cache=True, inline="always")
+def _rows_left_out(rows: FloatArray, previous: float) -> None:
+    """Regions whose distance is not computed now: no damping, unit ramp and weights, ``previous``."""
+    for r in range(rows.shape[0]):
+        row = rows[r]
+        row[DISTANCE] = math.nan
+        row[DAMPING] = 0.0
+        row[SINGULAR_RAMP] = 1.0
+        row[PREVIOUS] = previous
+        for i in range(WEIGHTS, row.shape[0]):
+            row[i] = 1.0
 
 
 @nb.njit(cache=True)
@@ -613,25 +619,11 @@ def singular_values_update_into(
     # Region r takes the r-th largest singular value; a used column is marked with -1. A task of
     # fewer rows than the scheme's regions (a masked task) leaves the others out.
     used = min(region_state.shape[0], k, n)
-    for r in range(used, region_state.shape[0]):
-        row = region_state[r]
-        row[DISTANCE] = math.nan
-        row[DAMPING] = 0.0
-        row[SINGULAR_RAMP] = 1.0
-        row[PREVIOUS] = math.nan
-        for i in range(n):
-            row[WEIGHTS + i] = 1.0
+    _rows_left_out(region_state[used:], math.nan)
     bound = _CERTIFIED * edge
     if used == min(k, n) and singular_values_above(G, bound, M):
         params[P_DEFERRED] = k  # G is kept for the deferred distances
-        for r in range(used):
-            row = region_state[r]
-            row[DISTANCE] = math.nan
-            row[DAMPING] = 0.0
-            row[SINGULAR_RAMP] = 1.0
-            row[PREVIOUS] = bound
-            for i in range(n):
-                row[WEIGHTS + i] = 1.0
+        _rows_left_out(region_state[:used], bound)
     else:
         # No region weights a joint (w_q0s = 1: the controller's conditioning default), so (28)
         # needs only the largest damping of (22), that of the smallest singular value: computed
@@ -644,14 +636,7 @@ def singular_values_update_into(
             params[P_MEMORY] = 0.0  # (V is not the vectors of an SVD any more)
         if d >= 0.0:
             params[P_DEFERRED] = k
-            for r in range(used):
-                row = region_state[r]
-                row[DISTANCE] = math.nan
-                row[DAMPING] = 0.0
-                row[SINGULAR_RAMP] = 1.0
-                row[PREVIOUS] = math.nan
-                for i in range(n):
-                    row[WEIGHTS + i] = 1.0
+            _rows_left_out(region_state[:used], math.nan)
             region_state[used - 1, DAMPING] = singular_damping(d, edge, params[0])
         else:
             params[P_DEFERRED] = 0.0
