@@ -103,3 +103,42 @@ def test_outside_the_limits_the_position_comes_first():
     # A previous step faster than the speed limit (a re-seed in motion) is braked at the limit rate.
     flags = step_bounds_into(np.zeros(2), np.array([0.02, 0.0]), lower, upper, max_step, max_change, lo, hi)
     assert flags == RELAXED_ACCELERATION and hi[0] == 0.01
+
+
+def _bounds_by_definition(q, dq, lower, upper, max_step, max_change):
+    """The intervals of the module docstring with B(d) computed for every joint (no shortcut)."""
+    lo, hi = np.empty(len(q)), np.empty(len(q))
+    for i in range(len(q)):
+        v, delta = max_step[i], max_change[i]
+        up, down = upper[i] - q[i], q[i] - lower[i]
+        top = braking_step(up, delta) if up >= 0.0 else up
+        bottom = -braking_step(down, delta) if down >= 0.0 else -down
+        hi[i] = min(v, dq[i] + delta, top)
+        lo[i] = max(-v, dq[i] - delta, bottom)
+    return lo, hi
+
+
+@pytest.mark.parametrize("delta_per_v", [1e-6, 0.01, 0.033, 0.5, 1.0, math.inf])
+def test_far_from_its_limits_a_joint_is_bounded_by_speed_and_acceleration(delta_per_v, rng):
+    # The bounds leave out B(d) from d = 2 v (v / delta + 1) on; there B(d) is above v, so the
+    # intervals are those of the definition bit for bit, at every distance from the limits.
+    n = 6
+    for _ in range(200):
+        max_step = rng.uniform(1e-4, 0.05, n)
+        max_change = max_step * delta_per_v
+        far = 2.0 * max_step * (max_step / max_change + 1.0)
+        lower = -rng.uniform(0.5, 3.0, n)
+        upper = rng.uniform(0.5, 3.0, n)
+        # Positions around the distance where B(d) is left out, near the limits and in between.
+        side = rng.choice([-1.0, 1.0], n)
+        gap = far * rng.choice([0.5, 0.999, 1.0, 1.001, 2.0, 10.0], n)
+        q = np.where(side > 0, upper - gap, lower + gap)
+        q = np.clip(q, lower, upper)
+        dq = rng.uniform(-1.0, 1.0, n) * max_step
+        for i in range(n):
+            assert braking_step(far[i], max_change[i]) >= max_step[i]
+        lo, hi = np.empty(n), np.empty(n)
+        flags = step_bounds_into(q, dq, lower, upper, max_step, max_change, lo, hi)
+        expect_lo, expect_hi = _bounds_by_definition(q, dq, lower, upper, max_step, max_change)
+        if flags == 0:
+            assert np.array_equal(lo, expect_lo) and np.array_equal(hi, expect_hi)

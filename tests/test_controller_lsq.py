@@ -96,3 +96,31 @@ def test_bad_input_is_refused():
         bounded_lsq(G, np.ones(5), 0.0, -np.ones(6), np.ones(6))
     with pytest.raises(InvalidInput):
         bounded_lsq(G, np.ones(6), 0.0, np.full(6, -np.inf), np.ones(6))
+
+
+@pytest.mark.parametrize("n", [7, 8])
+@pytest.mark.parametrize("alpha", [0.0, 1e-3])
+def test_a_factor_given_is_the_first_solves(n, alpha, rng):
+    # The controller hands the solve the factor of G G^T + alpha I that its foresight formed; with
+    # numpy's factor in its place the minimiser is scipy's, and a wrong factor is visibly used.
+    from robustik.controller.lsq import bounded_lsq_into, lsq_work_size
+
+    m = max(6, n)
+    for _ in range(60):
+        G, b, A, rhs, lo, hi = _problem(rng, n, alpha)
+        ref = lsq_linear(A, rhs, bounds=(lo, hi), method="bvls", tol=1e-15)
+        for scale, matches in ((1.0, True), (2.0, False)):
+            work = np.zeros(lsq_work_size(6, n))
+            L = np.linalg.cholesky(scale * (G @ G.T) + alpha * np.eye(6))
+            work[m * m : m * m + 36] = L.ravel()
+            z, state, index = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+            solves = bounded_lsq_into(G, b, alpha, lo, hi, z, state, index, work, True)
+            assert solves >= 1 and np.all(z >= lo) and np.all(z <= hi)
+            # (undamped, with more columns than rows, the minimum is unique but not the minimiser)
+            excess = _cost(A, rhs, z) - _cost(A, rhs, ref.x)
+            if matches:
+                assert excess <= 1e-12 * (1.0 + float(b @ b))
+                if alpha > 0.0:
+                    np.testing.assert_allclose(z, ref.x, rtol=0, atol=1e-9 * (1 + np.abs(ref.x).max()))
+            elif solves == 1:  # (a later solve forms its own factor)
+                assert excess > 1e-6 * float(b @ b)

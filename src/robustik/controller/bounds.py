@@ -115,8 +115,12 @@ def step_bounds_into(
         delta = max_change[i]
         up = upper[i] - q[i]
         down = q[i] - lower[i]
-        top = braking_step(up, delta) if up >= 0.0 else up  # outside: back inside
-        bottom = -braking_step(down, delta) if down >= 0.0 else -down
+        # Far from a limit its braking bound is above the speed bound: B(d) >= v from d = D(v), the
+        # distance that steps v, v - delta, ... take to stop, which is below v (v / delta + 1); from
+        # twice that on B(d) is not computed (the min below is the same without it).
+        far = 2.0 * v * (v / delta + 1.0)
+        top = v if up >= far else (braking_step(up, delta) if up >= 0.0 else up)  # outside: back inside
+        bottom = -v if down >= far else (-braking_step(down, delta) if down >= 0.0 else -down)
         h = min(v, dq_prev[i] + delta, top)
         low = max(-v, dq_prev[i] - delta, bottom)
         if low > h and low - h <= _ROUNDING * v:

@@ -125,8 +125,12 @@ def _solve_free(
     cand: FloatArray,
     index: npt.NDArray[np.int64],
     work: FloatArray,
+    factored: bool,
 ) -> None:
-    """``cand``: the minimiser over the free variables with the others held at ``z``; held ones copied."""
+    """``cand``: the minimiser over the free variables with the others held at ``z``; held ones copied.
+
+    ``factored``: ``work`` already holds the factor of ``G G^T + alpha I`` (every variable free).
+    """
     k, n = G.shape
     m = max(k, n)
     M = work[: m * m]
@@ -149,10 +153,11 @@ def _solve_free(
         r[i] = s
     if nf > k:
         # (17) on the free columns: P = G_F G_F^T + alpha I, y = P^-1 r, z_F = G_F^T y.
-        gram_free_rows_into(G, index, nf, M)
-        for i in range(k):
-            M[i * k + i] += alpha
-        factor_floored(M, C, k)
+        if not (factored and nf == n):
+            gram_free_rows_into(G, index, nf, M)
+            for i in range(k):
+                M[i * k + i] += alpha
+            factor_floored(M, C, k)
         for i in range(k):
             y[i] = r[i]
         substitute(C, k, y)
@@ -195,6 +200,7 @@ def bounded_lsq_into(
     state: npt.NDArray[np.int64],
     index: npt.NDArray[np.int64],
     work: FloatArray,
+    factored: bool = False,
 ) -> int:
     r"""Minimise ``||b - G z||^2 + alpha ||z||^2`` over ``lo <= z <= hi``; no allocation.
 
@@ -209,6 +215,9 @@ def bounded_lsq_into(
             :data:`AT_UPPER` or :data:`FIXED`.
         index: (n,) int64 scratch.
         work: At least :func:`lsq_work_size` ``(k, n)`` entries.
+        factored: Whether ``work[m*m : m*m + k*k]`` (``m = max(k, n)``) already holds the lower
+            Cholesky factor of ``G G^T + alpha I`` as :func:`factor_floored` leaves it, for a G of
+            more columns than rows (the first solve, every variable free, then takes it).
 
     Returns:
         The number of free solves (>= 1); ``-1`` for inconsistent shapes, an empty box or NaN.
@@ -236,7 +245,7 @@ def bounded_lsq_into(
         state[j] = FIXED if lo[j] == hi[j] else FREE
         if state[j] == FIXED:
             z[j] = lo[j]
-    _solve_free(G, b, alpha, z, state, cand, index, work)
+    _solve_free(G, b, alpha, z, state, cand, index, work, factored)
     solves = 1
     for j in range(n):
         if state[j] == FREE:
@@ -261,7 +270,7 @@ def bounded_lsq_into(
         scale = max(scale, abs(b[i]))
     limit = 4 * n + 4
     while solves < limit:
-        _solve_free(G, b, alpha, z, state, cand, index, work)
+        _solve_free(G, b, alpha, z, state, cand, index, work, False)
         solves += 1
         # The largest step towards the candidate that the box allows, and the variable that blocks.
         t = 1.0

@@ -517,6 +517,7 @@ def _bounded_solve(
     index: IntArray,
     reference: FloatArray,
     previous: FloatArray,
+    factored: bool,
 ) -> int:
     """The weighted cost (17) minimised over the box, into ``sc.z`` and ``sc.dq_requested``; flags.
 
@@ -527,6 +528,10 @@ def _bounded_solve(
     otherwise) the form (18): ``z = v + z'`` with the least ``z'``, so that a motion along the
     self-motion continues from one cycle to the next instead of being dropped by the least-norm
     solution (which would ask the joints for that motion's change within one cycle).
+
+    ``factored``: the foresight's direction was found this cycle on the factor of the same task
+    rows (:func:`~robustik.controller.foresight.null_direction_into`), ``G G^T`` with these
+    weights: undamped and without the curvature's row, the solve's first factorization is that one.
     """
     n = wq.shape[0]
     k = int(sc.out[O_ROWS])
@@ -554,7 +559,12 @@ def _bounded_solve(
         sc.b[k] = s
         rows = k + 1
     G, b = sc.G[:rows], sc.b[:rows]
-    solves = bounded_lsq_into(G, b, damping, sc.zlo, sc.zhi, sc.z, state, index, sc.lsq_work)
+    shared = factored and damping == 0.0 and rows == k and n > k
+    if shared:  # (the same sums in the same order: bit for bit the factor the solve would form)
+        m = max(k, n)
+        for i in range(k * k):
+            sc.lsq_work[m * m + i] = sc.foresight_work[k * n + k * k + i]
+    solves = bounded_lsq_into(G, b, damping, sc.zlo, sc.zhi, sc.z, state, index, sc.lsq_work, shared)
     sc.out[O_SOLVES] = solves
     for j in range(n):
         sc.z[j] += reference[j]
@@ -1182,7 +1192,8 @@ def control_cycle(
             if not flags & RECOVERING:
                 redundant = int(pr.settings[S_OBJECTIVE]) != NO_OBJECTIVE and n > k
                 _self_motion_stage(st, sc, pr, wq, every, index, redundant)
-                flags |= _bounded_solve(sc, pr, wq, damping, vstate, index, sc.dq_f, st.dq)
+                factored = redundant and int(pr.settings[S_OBJECTIVE]) == FORESIGHT
+                flags |= _bounded_solve(sc, pr, wq, damping, vstate, index, sc.dq_f, st.dq, factored)
                 if not flags & HELD:
                     # 7. redundancy
                     _redundancy_stage(frames, Tt, st, sc, pr, wq, every, index)
