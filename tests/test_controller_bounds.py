@@ -142,3 +142,13 @@ def test_far_from_its_limits_a_joint_is_bounded_by_speed_and_acceleration(delta_
         expect_lo, expect_hi = _bounds_by_definition(q, dq, lower, upper, max_step, max_change)
         if flags == 0:
             assert np.array_equal(lo, expect_lo) and np.array_equal(hi, expect_hi)
+
+
+def test_an_acceleration_limit_that_underflows_holds_the_joint():
+    # max_change of 0 (a limit too small for a float at this rate): no division by it; the joint
+    # keeps its previous step (here rest), as braking_step's own zero case says.
+    lo, hi = np.empty(2), np.empty(2)
+    flags = step_bounds_into(
+        np.zeros(2), np.zeros(2), -np.ones(2), np.ones(2), np.full(2, 0.01), np.zeros(2), lo, hi
+    )
+    assert flags == 0 and np.all(lo == 0.0) and np.all(hi == 0.0)

@@ -118,7 +118,7 @@ def step_bounds_into(
         # Far from a limit its braking bound is above the speed bound: B(d) >= v from d = D(v), the
         # distance that steps v, v - delta, ... take to stop, which is below v (v / delta + 1); from
         # twice that on B(d) is not computed (the min below is the same without it).
-        far = 2.0 * v * (v / delta + 1.0)
+        far = 2.0 * v * (v / delta + 1.0) if delta > 0.0 else math.inf
         top = v if up >= far else (braking_step(up, delta) if up >= 0.0 else up)  # outside: back inside
         bottom = -v if down >= far else (-braking_step(down, delta) if down >= 0.0 else -down)
         h = min(v, dq_prev[i] + delta, top)

@@ -34,6 +34,7 @@ import math
 
 import numba as nb
 
+from robustik._views import matrix_view
 from robustik.controller.lsq import factor_floored
 from robustik.model.kinematics import _chain
 from robustik.spatial import FloatArray, pose_error_into
@@ -88,7 +89,7 @@ def foresight_work_size(n: int) -> int:
 def _factor_rows(J: FloatArray, wx: FloatArray, wq: FloatArray, work: FloatArray) -> None:
     """``Gw = Wx J Wq`` into ``work`` and the Cholesky factor of ``Gw Gw^T`` (damping floor) after it."""
     k, n = J.shape
-    Gw = work[: k * n].reshape((k, n))
+    Gw = matrix_view(work[: k * n], k, n)
     M = work[k * n : k * n + k * k]
     C = work[k * n + k * k : k * n + 2 * k * k]
     for i in range(k):
@@ -107,7 +108,7 @@ def _factor_rows(J: FloatArray, wx: FloatArray, wq: FloatArray, work: FloatArray
 @nb.njit(cache=True)
 def project_factored(k: int, n: int, work: FloatArray, v: FloatArray, out: FloatArray) -> float:
     """``out = v - Gw^T (Gw Gw^T)^-1 Gw v`` with the factor of :func:`_factor_rows`; its norm."""
-    Gw = work[: k * n].reshape((k, n))
+    Gw = matrix_view(work[: k * n], k, n)
     C = work[k * n + k * k : k * n + 2 * k * k]
     y = work[k * n + 2 * k * k : k * n + 2 * k * k + k]
     for i in range(k):
@@ -231,11 +232,11 @@ def score_into(
     k, n = J.shape
     if not factored:
         _factor_rows(J, wx, ones, work)
-    Gw = work[: k * n].reshape((k, n))
+    Gw = matrix_view(work[: k * n], k, n)
     C = work[k * n + k * k : k * n + 2 * k * k]
     base = 8 * n + 2 * 36 + 2 * 6  # (after the parts of the largest task)
     # (Gw Gw^T)^-1 [Gw, Wx v], all n + 1 columns in one pass of the substitutions
-    P = work[base : base + k * (n + 1)].reshape((k, n + 1))
+    P = matrix_view(work[base : base + k * (n + 1)], k, n + 1)
     speed2 = 0.0
     for i in range(k):
         for j in range(n):
@@ -345,7 +346,7 @@ def probe_step(
         # Step along the self-motion, and back onto the command's pose (a Newton step).
         pose_error_into(Tt, T, e)
         k = J.shape[0]
-        Gw = work[: k * n].reshape((k, n))
+        Gw = matrix_view(work[: k * n], k, n)
         C = work[k * n + k * k : k * n + 2 * k * k]
         y = work[k * n + 2 * k * k : k * n + 2 * k * k + k]
         for i in range(k):

@@ -35,6 +35,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
+from robustik._views import matrix_view
 from robustik.controller.bounds import RELAXED_ACCELERATION, braking_step, step_bounds_into
 from robustik.controller.foresight import (
     FORESIGHT,
@@ -322,7 +323,7 @@ def state_views(buffer: FloatArray, n: int) -> State:
     dq = buffer[o + n : o + 2 * n]
     dq_req = buffer[o + 2 * n : o + 3 * n]
     o += 3 * n
-    command = buffer[o : o + 16].reshape((4, 4))
+    command = matrix_view(buffer[o : o + 16], 4, 4)
     o += 16
     memory = buffer[o : o + MEMORY]
     o += MEMORY
@@ -340,7 +341,7 @@ def state_views(buffer: FloatArray, n: int) -> State:
     o += n
     recovery = buffer[o : o + n]
     o += n
-    jacobian = buffer[o : o + 6 * n].reshape((6, n))
+    jacobian = matrix_view(buffer[o : o + 6 * n], 6, n)
     return State(
         q,
         dq,
@@ -362,15 +363,15 @@ def state_views(buffer: FloatArray, n: int) -> State:
 def scratch_views(buffer: FloatArray, n: int) -> Scratch:
     """The named views of a scratch buffer."""
     o = 0
-    T = buffer[o : o + 16].reshape((4, 4))
+    T = matrix_view(buffer[o : o + 16], 4, 4)
     o += 16
-    Tr = buffer[o : o + 16].reshape((4, 4))
+    Tr = matrix_view(buffer[o : o + 16], 4, 4)
     o += 16
-    J = buffer[o : o + 6 * n].reshape((6, n))
+    J = matrix_view(buffer[o : o + 6 * n], 6, n)
     o += 6 * n
-    A = buffer[o : o + 6 * n].reshape((n, 6))
+    A = matrix_view(buffer[o : o + 6 * n], n, 6)
     o += 6 * n
-    G = buffer[o : o + 7 * n].reshape((7, n))
+    G = matrix_view(buffer[o : o + 7 * n], 7, n)
     o += 7 * n
     e = buffer[o : o + 6]
     f = buffer[o + 6 : o + 12]
@@ -379,11 +380,11 @@ def scratch_views(buffer: FloatArray, n: int) -> Scratch:
     b = buffer[o + 24 : o + 31]
     e2 = buffer[o + 31 : o + 37]
     o += 37
-    vecs = buffer[o : o + 16 * n].reshape((16, n))
+    vecs = matrix_view(buffer[o : o + 16 * n], 16, n)
     o += 16 * n
-    T2 = buffer[o : o + 16].reshape((4, 4))
+    T2 = matrix_view(buffer[o : o + 16], 4, 4)
     o += 16
-    J2 = buffer[o : o + 6 * n].reshape((6, n))
+    J2 = matrix_view(buffer[o : o + 6 * n], 6, n)
     o += 6 * n
     out = buffer[o : o + OUT]
     o += OUT
@@ -396,10 +397,10 @@ def scratch_views(buffer: FloatArray, n: int) -> Scratch:
     w4 = foresight_work_size(n)
     foresight_work = buffer[o + w1 + w2 + w3 : o + w1 + w2 + w3 + w4]
     o += w1 + w2 + w3 + w4
-    Jt = buffer[o : o + 6 * n].reshape((6, n))
-    J2t = buffer[o + 6 * n : o + 12 * n].reshape((6, n))
+    Jt = matrix_view(buffer[o : o + 6 * n], 6, n)
+    J2t = matrix_view(buffer[o + 6 * n : o + 12 * n], 6, n)
     o += 12 * n
-    t = buffer[o : o + _TASK_VECTORS * 6].reshape((_TASK_VECTORS, 6))
+    t = matrix_view(buffer[o : o + _TASK_VECTORS * 6], _TASK_VECTORS, 6)
     return Scratch(
         T, J, A, e, f, fb, dx, vecs[0], vecs[1], vecs[2], vecs[3], vecs[4], vecs[5], vecs[6], vecs[7],
         vecs[8], G, b, vecs[9], vecs[10], vecs[11], Tr, e2, out, wdls_work, lsq_work, null_work,

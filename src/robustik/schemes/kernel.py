@@ -41,6 +41,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
+from robustik._views import matrix_view
 from robustik.schemes.equations import (
     DAMPING,
     DISTANCE,
@@ -137,13 +138,13 @@ def scheme_views(ints: IntArray, floats: FloatArray) -> SchemeViews:
     o = 0
     params = floats[o : o + PARAMS]
     o += PARAMS
-    joint_limits = floats[o : o + 3 * n].reshape((3, n))
+    joint_limits = matrix_view(floats[o : o + 3 * n], 3, n)
     o += 3 * n
-    joint_state = floats[o : o + 4 * n].reshape((4, n))
+    joint_state = matrix_view(floats[o : o + 4 * n], 4, n)
     o += 4 * n
-    table = floats[o : o + R * (1 + n)].reshape((R, 1 + n))
+    table = matrix_view(floats[o : o + R * (1 + n)], R, 1 + n)
     o += R * (1 + n)
-    region_state = floats[o : o + R * (4 + n)].reshape((R, 4 + n))
+    region_state = matrix_view(floats[o : o + R * (4 + n)], R, 4 + n)
     o += R * (4 + n)
     work = floats[o : o + W]
     return SchemeViews(params, joint_limits, joint_state, table, region_state, work)
@@ -367,9 +368,9 @@ def singular_values_work_size(k: int, n: int) -> int:
 def _work_views(work: FloatArray, k: int, n: int) -> tuple[FloatArray, ...]:
     # The parts kept from one update to the next (the vectors of the warm starts) come first, so
     # that a task with fewer rows (a masked command) finds them where the last update left them.
-    V = work[: n * n].reshape((n, n))
+    V = matrix_view(work[: n * n], n, n)
     o = n * n
-    V_deferred = work[o : o + n * n].reshape((n, n))
+    V_deferred = matrix_view(work[o : o + n * n], n, n)
     o += n * n
     s = work[o : o + n]
     o += n
@@ -377,7 +378,7 @@ def _work_views(work: FloatArray, k: int, n: int) -> tuple[FloatArray, ...]:
     o += n
     membership = work[o : o + n]
     o += n
-    G = work[o : o + k * n].reshape((k, n))
+    G = matrix_view(work[o : o + k * n], k, n)
     o += k * n
     m = min(k, n)
     M = work[o : o + m * m]
@@ -631,7 +632,7 @@ def singular_values_update_into(
         # matrix meanwhile), the others deferred to a read as above. The ramps of (23) move no
         # weight; they start afresh should a full update follow, and so does its SVD.
         fast = used == min(k, n) and params[1] == 1.0
-        d = smallest_singular_value(G, M, V.reshape(-1), s, membership) if fast else -1.0
+        d = smallest_singular_value(G, M, work[: n * n], s, membership) if fast else -1.0
         if fast:
             params[P_MEMORY] = 0.0  # (V is not the vectors of an SVD any more)
         if d >= 0.0:
@@ -767,7 +768,7 @@ def scheme_update_into(
     if kind == REGIONS or kind == SINGULAR_VALUES:
         if kind == REGIONS:
             R = ints[2]
-            geometry = ints[HEADER : HEADER + 4 * R].reshape((R, 4))
+            geometry = matrix_view(ints[HEADER : HEADER + 4 * R], R, 4)
             alpha = paper_update_into(
                 A, tip, q, dq_prev, geometry, v.table, rs, v.joint_limits, v.joint_state, p
             )

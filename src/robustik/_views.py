@@ -1,0 +1,64 @@
+# mypy: disable-error-code="no-untyped-call"
+"""A 2-D view of a contiguous 1-D array for compiled code, without the cost of ``reshape``.
+
+Each compiled step names the parts of its buffers as views (``robustik.controller.step``,
+``robustik.schemes.kernel``): about 25 matrices a cycle. numba's ``reshape`` works for any layout
+and calls a helper of its runtime to find the strides, about 26 ns a call here (a 1-D slice costs
+1 ns), so the views alone took some 0.6-0.8 µs of a 4-6 µs step. A slice of a C-contiguous 1-D
+array is C-contiguous, and its (rows, cols) view needs nothing but the shape and strides:
+:func:`matrix_view` builds it directly.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba as nb
+import numpy.typing as npt
+from numba.core import cgutils, types
+from numba.core.imputils import impl_ret_borrowed
+from numba.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
+
+__all__ = ["matrix_view"]
+
+
+@intrinsic
+def _as_matrix(typingctx: Any, a: Any, rows: Any, cols: Any) -> Any:
+    """The (rows, cols) C-contiguous view of the C-contiguous 1-D ``a`` (no check: see matrix_view)."""
+    if not (isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C"):
+        return None
+    if not (isinstance(rows, types.Integer) and isinstance(cols, types.Integer)):
+        return None
+    matrix = types.Array(a.dtype, 2, "C", readonly=not a.mutable)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        array, r, c = args
+        source = make_array(signature.args[0])(context, builder, value=array)
+        view = make_array(signature.return_type)(context, builder)
+        r = context.cast(builder, r, signature.args[1], types.intp)
+        c = context.cast(builder, c, signature.args[2], types.intp)
+        itemsize = source.itemsize
+        populate_array(
+            view,
+            data=source.data,
+            shape=cgutils.pack_array(builder, [r, c]),
+            strides=cgutils.pack_array(builder, [builder.mul(c, itemsize), itemsize]),
+            itemsize=itemsize,
+            meminfo=source.meminfo,
+            parent=source.parent,
+        )
+        return impl_ret_borrowed(context, builder, signature.return_type, view._getvalue())
+
+    return matrix(a, rows, cols), codegen
+
+
+@nb.njit(cache=True, inline="always")
+def matrix_view(a: npt.NDArray[Any], rows: int, cols: int) -> npt.NDArray[Any]:
+    """``a.reshape((rows, cols))`` for a C-contiguous 1-D ``a`` of ``rows * cols`` entries (a view).
+
+    Any other size goes to ``reshape`` itself, which refuses it as usual.
+    """
+    if rows < 0 or cols < 0 or a.shape[0] != rows * cols:
+        return a.reshape((rows, cols))
+    return _as_matrix(a, rows, cols)  # type: ignore[call-arg]

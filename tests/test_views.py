@@ -1,0 +1,46 @@
+"""The compiled matrix views against numpy's reshape of the same buffers."""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+import pytest
+
+from robustik._views import matrix_view
+
+
+@nb.njit
+def _view_copy(buffer, start, rows, cols):
+    return matrix_view(buffer[start : start + rows * cols], rows, cols).copy()
+
+
+@nb.njit
+def _write(buffer, start, rows, cols, i, j, value):
+    view = matrix_view(buffer[start : start + rows * cols], rows, cols)
+    view[i, j] = value
+
+
+@pytest.mark.parametrize("rows, cols", [(4, 4), (6, 7), (7, 6), (1, 5), (5, 1), (0, 3)])
+def test_a_view_is_the_reshape_of_its_slice(rows, cols, rng):
+    buffer = rng.normal(size=64)
+    start = 3
+    expected = buffer[start : start + rows * cols].reshape((rows, cols))
+    got = _view_copy(buffer, start, rows, cols)
+    assert got.shape == (rows, cols) and np.array_equal(got, expected)
+    if rows and cols:  # a view, not a copy: a write lands in the buffer
+        _write(buffer, start, rows, cols, rows - 1, cols - 1, 123.0)
+        assert buffer[start + rows * cols - 1] == 123.0
+
+
+def test_a_slice_of_the_wrong_size_is_refused_as_reshape_refuses_it():
+    buffer = np.zeros(20)
+    with pytest.raises(ValueError):
+        _view_copy(buffer, 10, 4, 4)  # only 10 entries left
+
+
+def test_integer_and_read_only_buffers():
+    ints = np.arange(12, dtype=np.int64)
+    assert np.array_equal(_view_copy(ints, 0, 3, 4), ints.reshape(3, 4))
+    frozen = np.arange(16.0)
+    frozen.setflags(write=False)
+    assert np.array_equal(_view_copy(frozen, 0, 4, 4), frozen.reshape(4, 4))
