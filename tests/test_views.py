@@ -44,3 +44,20 @@ def test_integer_and_read_only_buffers():
     frozen = np.arange(16.0)
     frozen.setflags(write=False)
     assert np.array_equal(_view_copy(frozen, 0, 4, 4), frozen.reshape(4, 4))
+
+
+def test_without_the_compiler_a_view_is_numpys_reshape():
+    # NUMBA_DISABLE_JIT=1 (debugging) runs the compiled functions as Python: the view is reshape's.
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np; from robustik._views import matrix_view; "
+        "a = np.arange(12.0); v = matrix_view(a, 3, 4); v[2, 3] = -1.0; "
+        "assert v.shape == (3, 4) and a[11] == -1.0; print('ok')"
+    )
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "ok"

@@ -53,8 +53,7 @@ def _as_matrix(typingctx: Any, a: Any, rows: Any, cols: Any) -> Any:
     return matrix(a, rows, cols), codegen
 
 
-@nb.njit(cache=True, inline="always")
-def matrix_view(a: npt.NDArray[Any], rows: int, cols: int) -> npt.NDArray[Any]:
+def _matrix_view(a: npt.NDArray[Any], rows: int, cols: int) -> npt.NDArray[Any]:
     """``a.reshape((rows, cols))`` for a C-contiguous 1-D ``a`` of ``rows * cols`` entries (a view).
 
     Any other size goes to ``reshape`` itself, which refuses it as usual.
@@ -62,3 +61,12 @@ def matrix_view(a: npt.NDArray[Any], rows: int, cols: int) -> npt.NDArray[Any]:
     if rows < 0 or cols < 0 or a.shape[0] != rows * cols:
         return a.reshape((rows, cols))
     return _as_matrix(a, rows, cols)  # type: ignore[call-arg]
+
+
+def _reshaped(a: npt.NDArray[Any], rows: int, cols: int) -> npt.NDArray[Any]:
+    """Without the compiler (``NUMBA_DISABLE_JIT=1``, for debugging) the view is numpy's reshape."""
+    return a.reshape((rows, cols))
+
+
+_CONFIG: Any = nb.config  # (set from the environment at import: untyped)
+matrix_view = _reshaped if _CONFIG.DISABLE_JIT else nb.njit(cache=True, inline="always")(_matrix_view)
