@@ -106,15 +106,23 @@ def test_outside_the_limits_the_position_comes_first():
 
 
 def _bounds_by_definition(q, dq, lower, upper, max_step, max_change):
-    """The intervals of the module docstring with B(d) computed for every joint (no shortcut)."""
+    """The intervals of the module docstring, B(d) computed for every joint (no shortcut), with the
+    same order of giving way: a rounding-thin empty interval is a point, then the acceleration bound
+    goes, then the speed bound."""
     lo, hi = np.empty(len(q)), np.empty(len(q))
     for i in range(len(q)):
         v, delta = max_step[i], max_change[i]
         up, down = upper[i] - q[i], q[i] - lower[i]
         top = braking_step(up, delta) if up >= 0.0 else up
         bottom = -braking_step(down, delta) if down >= 0.0 else -down
-        hi[i] = min(v, dq[i] + delta, top)
-        lo[i] = max(-v, dq[i] - delta, bottom)
+        h, low = min(v, dq[i] + delta, top), max(-v, dq[i] - delta, bottom)
+        if low > h and low - h <= 1e-9 * v:
+            low = h
+        if low > h:
+            h, low = min(v, top), max(-v, bottom)
+            if low > h:
+                low = h = top if top < -v else bottom
+        lo[i], hi[i] = low, h
     return lo, hi
 
 
@@ -127,21 +135,18 @@ def test_far_from_its_limits_a_joint_is_bounded_by_speed_and_acceleration(delta_
         max_step = rng.uniform(1e-4, 0.05, n)
         max_change = max_step * delta_per_v
         far = 2.0 * max_step * (max_step / max_change + 1.0)
-        lower = -rng.uniform(0.5, 3.0, n)
-        upper = rng.uniform(0.5, 3.0, n)
-        # Positions around the distance where B(d) is left out, near the limits and in between.
-        side = rng.choice([-1.0, 1.0], n)
-        gap = far * rng.choice([0.5, 0.999, 1.0, 1.001, 2.0, 10.0], n)
-        q = np.where(side > 0, upper - gap, lower + gap)
-        q = np.clip(q, lower, upper)
-        dq = rng.uniform(-1.0, 1.0, n) * max_step
         for i in range(n):
             assert braking_step(far[i], max_change[i]) >= max_step[i]
+        # Each limit at a distance around the one from which B(d) is left out (or none at all).
+        scale = np.array([0.0, 0.05, 0.1, 0.2, 0.5, 0.999, 1.0, 1.001, 2.0, 10.0, np.inf])
+        q = rng.uniform(-1.0, 1.0, n)
+        upper = q + far * rng.choice(scale, n)
+        lower = q - far * rng.choice(scale, n)
+        dq = rng.uniform(-1.2, 1.2, n) * max_step  # (some beyond the speed bound: a re-seed)
         lo, hi = np.empty(n), np.empty(n)
-        flags = step_bounds_into(q, dq, lower, upper, max_step, max_change, lo, hi)
+        step_bounds_into(q, dq, lower, upper, max_step, max_change, lo, hi)
         expect_lo, expect_hi = _bounds_by_definition(q, dq, lower, upper, max_step, max_change)
-        if flags == 0:
-            assert np.array_equal(lo, expect_lo) and np.array_equal(hi, expect_hi)
+        assert np.array_equal(lo, expect_lo) and np.array_equal(hi, expect_hi)
 
 
 def test_an_acceleration_limit_that_underflows_holds_the_joint():

@@ -124,3 +124,41 @@ def test_a_factor_given_is_the_first_solves(n, alpha, rng):
                     np.testing.assert_allclose(z, ref.x, rtol=0, atol=1e-9 * (1 + np.abs(ref.x).max()))
             elif solves == 1:  # (a later solve forms its own factor)
                 assert excess > 1e-6 * float(b @ b)
+
+
+@pytest.mark.parametrize("k", [3, 5, 6])
+def test_the_foresights_factor_is_the_one_the_solve_forms(k, rng):
+    # The controller's redundant step hands the solve the factor that the foresight formed on the
+    # same rows and weights (foresight._factor_rows): undamped, the solve must come out bit for bit
+    # as when it forms its own (with a joint fixed, where it forms its own anyway).
+    from robustik.controller.foresight import _factor_rows, foresight_work_size
+    from robustik.controller.lsq import bounded_lsq_into, lsq_work_size
+
+    n = 7
+    m = max(k, n)
+    for trial in range(80):
+        J = rng.normal(size=(k, n))
+        wx = rng.uniform(0.5, 2.0, k)
+        wq = rng.uniform(0.2, 1.0, n) if trial % 2 else np.ones(n)
+        if trial % 7 == 0:
+            J[:, -1] = J[:, 0]  # rank deficient: the floor
+        G = np.empty((k, n))
+        for i in range(k):
+            for j in range(n):
+                G[i, j] = wx[i] * J[i, j] * wq[j]
+        b = rng.normal(size=k)
+        lo, hi = -rng.uniform(0.05, 1.0, n), rng.uniform(0.05, 1.0, n)
+        if trial % 5 == 0:
+            lo[3] = hi[3] = 0.1
+        fw = np.zeros(foresight_work_size(n))
+        _factor_rows(J, wx, wq, fw)
+        results = []
+        for factored in (False, True):
+            work = np.zeros(lsq_work_size(k, n))
+            if factored:
+                work[m * m : m * m + k * k] = fw[k * n + k * k : k * n + 2 * k * k]
+            z, state, index = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+            solves = bounded_lsq_into(G, b, 0.0, lo, hi, z, state, index, work, factored)
+            results.append((z, state, solves))
+        (z0, s0, n0), (z1, s1, n1) = results
+        assert n0 == n1 and np.array_equal(s0, s1) and np.array_equal(z0, z1)

@@ -20,6 +20,18 @@ def _write(buffer, start, rows, cols, i, j, value):
     view[i, j] = value
 
 
+@nb.njit(_nrt=False)
+def _uncounted_sum(buffer, start, rows, cols, strides):
+    # (as the controller's step calls it: compiled without reference counting)
+    view = matrix_view(buffer[start : start + rows * cols], rows, cols)
+    strides[0], strides[1] = view.strides[0], view.strides[1]
+    total = 0.0
+    for i in range(rows):
+        for j in range(cols):
+            total += view[i, j] * (i + 1) * (j + 2)
+    return total
+
+
 @pytest.mark.parametrize("rows, cols", [(4, 4), (6, 7), (7, 6), (1, 5), (5, 1), (0, 3)])
 def test_a_view_is_the_reshape_of_its_slice(rows, cols, rng):
     buffer = rng.normal(size=64)
@@ -27,6 +39,11 @@ def test_a_view_is_the_reshape_of_its_slice(rows, cols, rng):
     expected = buffer[start : start + rows * cols].reshape((rows, cols))
     got = _view_copy(buffer, start, rows, cols)
     assert got.shape == (rows, cols) and np.array_equal(got, expected)
+    strides = np.zeros(2, dtype=np.int64)
+    weights = np.outer(np.arange(1, rows + 1), np.arange(2, cols + 2))
+    assert _uncounted_sum(buffer, start, rows, cols, strides) == pytest.approx(np.sum(expected * weights))
+    if rows and cols:
+        assert tuple(strides) == expected.strides
     if rows and cols:  # a view, not a copy: a write lands in the buffer
         _write(buffer, start, rows, cols, rows - 1, cols - 1, 123.0)
         assert buffer[start + rows * cols - 1] == 123.0

@@ -30,7 +30,7 @@ def _as_matrix(typingctx: Any, a: Any, rows: Any, cols: Any) -> Any:
         return None
     if not (isinstance(rows, types.Integer) and isinstance(cols, types.Integer)):
         return None
-    matrix = types.Array(a.dtype, 2, "C", readonly=not a.mutable)
+    matrix = types.Array(a.dtype, 2, "C", readonly=not a.mutable, aligned=a.aligned)
 
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         array, r, c = args
