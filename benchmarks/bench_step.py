@@ -166,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.steps} steps per case for robustik ({args.peer_steps} for the peers), "
         "µs per step: p50 / p99 / max"
     )
+    verdicts: list[tuple[str, tuple[float, float, float], tuple[float, float, float] | None]] = []
     for name in args.arms.split(","):
         arm = arm_sets.load(name)
         robot = arm.robot()
@@ -205,7 +206,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name} ({robot.n} joints, scheme {type(ctrl.scheme).__name__}):")
         for label, (p50, p99, mx) in results.items():
             print(f"  {label:26} {p50:8.2f} {p99:8.2f} {mx:9.1f}   x{p50 / ours[0]:5.1f} of ours (p50)")
+        if arm.urdf is not None and robot.n in (6, 7):
+            verdicts.append((name, ours, results.get("pink (+ posture)")))
     print("Goals (6-7 joint URDF arms): ours p50 <= 5 µs, p99 <= 10 µs, >= 40x pink's median.")
+    for name, (p50, p99, _), pink in verdicts:
+        ratio = "pink not run"
+        if pink is not None:
+            ratio = f"x{pink[0] / p50:.1f} pink {'met' if pink[0] >= 40.0 * p50 else 'not met'}"
+        print(
+            f"  {name:18} p50 {p50:5.2f} {'met' if p50 <= 5.0 else 'not met':8} "
+            f"p99 {p99:6.2f} {'met' if p99 <= 10.0 else 'not met':8} {ratio}"
+        )
     return 0
 
 
