@@ -436,12 +436,16 @@ def test_step_into_matches_step_and_gives_the_velocity(ur5):
 
 
 def test_the_direct_call_of_the_compiled_step_matches_numbas_dispatch(ur5):
-    """The controller calls its compiled step's entry point; numba's dispatcher is the reference."""
+    """The controller calls its compiled step's entry point with its buffers' addresses; numba's
+    dispatcher of the step that takes the arrays themselves is the reference."""
     from robustik.controller.step import control_cycle
 
     a, b = Controller(ur5), Controller(ur5)
-    assert a._control_cycle is not control_cycle  # (else this test compares the dispatcher with itself)
-    b._control_cycle = control_cycle
+
+    def reference_step(T, address):
+        return control_cycle(b._frames, T, *b._buffers)
+
+    b._control_cycle = reference_step
     a.reset(Q_UR5)
     b.reset(Q_UR5)
     T0 = ur5.fk(Q_UR5)
@@ -455,6 +459,85 @@ def test_the_direct_call_of_the_compiled_step_matches_numbas_dispatch(ur5):
     with pytest.raises(InvalidInput):
         a.step(np.asfortranarray(T0 + 1.0))  # still checked before the call: not a rigid transform
     np.testing.assert_array_equal(a.q, b.q)
+
+
+def _addresses(controller):
+    arrays = (controller._frames, *controller._buffers)
+    table = [arrays[0].ctypes.data, *arrays[0].shape]
+    for a in arrays[1:]:
+        table += [a.ctypes.data, a.shape[0]]
+    return table
+
+
+def test_the_step_finds_its_buffers_where_the_table_says_after_every_kind_of_input(ur5):
+    """The compiled step takes its buffers by address: no input may replace one of them."""
+    from robustik import schemes
+
+    for scheme in (None, schemes.Paper(ur5)):
+        c = Controller(ur5, scheme=scheme, task_mask=[1, 1, 1, 1, 1, 0.5])
+        table = c._table.copy()
+        assert list(table) == _addresses(c)
+        c.reset(Q_UR5)
+        T0 = ur5.fk(Q_UR5)
+        c.step(T0)
+        c.step(T0, mask=[1, 1, 1, 0, 0, 0])
+        c.step_twist(np.array([0.01, 0, 0, 0, 0, 0.1]))
+        c.clutch(False)
+        c.step(T0)
+        c.clutch(True)
+        c.step(T0)
+        c.sync(Q_UR5 + 0.01)
+        c.hold()
+        with pytest.raises(InvalidInput):
+            c.step(np.full((4, 4), np.nan))
+        c.reset(Q_UR5)
+        c.step(T0)
+        assert list(c._table) == list(table) == _addresses(c)
+
+
+def test_the_address_table_refuses_arrays_the_step_cannot_read():
+    from robustik.controller.step import address_table
+
+    frames = np.zeros((3, 16))
+    good = (np.zeros(5), np.zeros(4, dtype=np.int64), np.zeros(3, dtype=np.int64), np.zeros(2))
+    table = address_table(frames, good)
+    assert list(table[:3]) == [frames.ctypes.data, 3, 16]
+    assert list(table[3:]) == [v for a in good for v in (a.ctypes.data, a.shape[0])]
+    for bad_frames in (np.zeros((16, 3)).T, np.zeros((3, 16), dtype=np.float32), np.zeros(16)):
+        with pytest.raises(TypeError):
+            address_table(bad_frames, good)
+    for i, bad in enumerate((np.zeros(10)[::2], np.zeros(4), np.zeros(3, dtype=np.int32), np.zeros((2, 1)))):
+        buffers = list(good)
+        buffers[i] = bad
+        with pytest.raises(TypeError):
+            address_table(frames, tuple(buffers))
+    with pytest.raises(TypeError):
+        address_table(frames, good[:3])
+
+
+def test_without_the_compiler_the_controller_steps_as_compiled(ur5):
+    """NUMBA_DISABLE_JIT=1 (debugging): the step runs as Python with its arrays, not their addresses."""
+    import os
+    import subprocess
+    import sys
+
+    q = ", ".join(repr(float(v)) for v in Q_UR5)
+    code = (
+        "import numpy as np; from robustik import robots, Controller; from robustik.spatial import se3_exp; "
+        f"r = robots.ur5(); c = Controller(r); q0 = np.array([{q}]); c.reset(q0); T0 = r.fk(q0); "
+        "out = [c.step(T0 @ se3_exp(0.01 * (i + 1) * np.array([1, 0, 0, 0, 0, 1.0]))) for i in range(3)]; "
+        "print(repr(np.array(out).tolist()))"
+    )
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    got = np.array(eval(done.stdout.strip()))
+    c = Controller(ur5)
+    c.reset(Q_UR5)
+    T0 = ur5.fk(Q_UR5)
+    expected = [c.step(T0 @ se3_exp(0.01 * (i + 1) * np.array([1, 0, 0, 0, 0, 1.0]))) for i in range(3)]
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+    assert not np.array_equal(expected[0], Q_UR5)
 
 
 @pytest.mark.parametrize("scheme", ["default", "paper"])

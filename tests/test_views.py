@@ -1,4 +1,4 @@
-"""The compiled matrix views against numpy's reshape of the same buffers."""
+"""The compiled matrix views against numpy's reshape of the same buffers; the arrays at an address."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numba as nb
 import numpy as np
 import pytest
 
-from robustik._views import matrix_view
+from robustik._views import array_at, matrix_view
 
 
 @nb.njit
@@ -78,3 +78,41 @@ def test_without_the_compiler_a_view_is_numpys_reshape():
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "ok"
+
+
+_F64 = np.zeros(0)
+_I64 = np.zeros(0, dtype=np.int64)
+
+
+@nb.njit(_nrt=False)
+def _at(floats_address, floats_size, ints_address, ints_size, out):
+    a = array_at(floats_address, floats_size, _F64)
+    b = array_at(ints_address, ints_size, _I64)
+    total = 0.0
+    for i in range(a.shape[0]):
+        total += a[i] * (i + 1)
+    for i in range(b.shape[0]):
+        total += b[i] * (i + 3)
+    if a.shape[0] > 2:
+        a[2] = -5.0  # a write lands in the memory at the address
+    if b.shape[0] > 1:
+        b[1] = 77
+    out[0], out[1] = a.shape[0], b.shape[0]
+    out[2], out[3] = a.strides[0], b.strides[0]
+    return total
+
+
+@pytest.mark.parametrize("size", [0, 1, 7, 40])
+def test_an_array_at_an_address_is_the_array_there(size, rng):
+    floats = rng.normal(size=size + 5)[2:]  # (an address inside a larger array)
+    ints = rng.integers(-100, 100, size=size + 1)
+    expected = np.sum(floats[:size] * np.arange(1, size + 1)) + np.sum(ints * np.arange(3, size + 4))
+    out = np.zeros(4, dtype=np.int64)
+    before_f, before_i = floats.copy(), ints.copy()
+    total = _at(floats.ctypes.data, size, ints.ctypes.data, size + 1, out)
+    assert total == pytest.approx(expected, rel=1e-12, abs=1e-12)
+    assert list(out) == [size, size + 1, 8, 8]
+    if size > 2:
+        assert floats[2] == -5.0 and np.array_equal(np.delete(floats, 2), np.delete(before_f, 2))
+    if size + 1 > 1:
+        assert ints[1] == 77 and np.array_equal(np.delete(ints, 1), np.delete(before_i, 1))

@@ -20,7 +20,7 @@ from numba.core.imputils import impl_ret_borrowed
 from numba.extending import intrinsic
 from numba.np.arrayobj import make_array, populate_array
 
-__all__ = ["matrix_view"]
+__all__ = ["array_at", "matrix_view"]
 
 
 @intrinsic
@@ -53,6 +53,54 @@ def _as_matrix(typingctx: Any, a: Any, rows: Any, cols: Any) -> Any:
     return matrix(a, rows, cols), codegen
 
 
+def _array_type(marker: Any) -> Any:
+    """The C-contiguous 1-D array type of the marker's dtype (a 1-D array of that dtype), or None."""
+    if isinstance(marker, types.Array) and marker.ndim == 1 and marker.dtype in (types.float64, types.int64):
+        return types.Array(marker.dtype, 1, "C")
+    return None
+
+
+@intrinsic
+def _array_at(typingctx: Any, address: Any, size: Any, marker: Any) -> Any:
+    """The 1-D array of ``size`` entries at ``address``, of ``marker``'s dtype (no check: see array_at)."""
+    if not (isinstance(address, types.Integer) and isinstance(size, types.Integer)):
+        return None
+    array_type = _array_type(marker)
+    if array_type is None:
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        address, size, _ = args
+        view = make_array(signature.return_type)(context, builder)
+        dtype = context.get_data_type(signature.return_type.dtype)
+        start = context.cast(builder, address, signature.args[0], types.intp)
+        data = builder.inttoptr(start, dtype.as_pointer())
+        n = context.cast(builder, size, signature.args[1], types.intp)
+        itemsize = context.get_constant(types.intp, context.get_abi_sizeof(dtype))
+        populate_array(
+            view,
+            data=data,
+            shape=cgutils.pack_array(builder, [n]),
+            strides=cgutils.pack_array(builder, [itemsize]),
+            itemsize=itemsize,
+            meminfo=None,
+        )
+        return view._getvalue()
+
+    return array_type(address, size, marker), codegen
+
+
+def _array_at_impl(address: int, size: int, marker: npt.NDArray[Any]) -> npt.NDArray[Any]:
+    """The 1-D array of ``size`` entries of ``marker``'s dtype whose data is at ``address``; a view.
+
+    For a compiled entry that takes its buffers as one address instead of as arrays: numba unpacks
+    each array argument (about 60 ns: its type, its memory's record) and an integer for much less.
+    Nothing is checked: the memory must hold ``size`` entries of that dtype and outlive the view,
+    which keeps no reference to it (the caller keeps the arrays).
+    """
+    return _array_at(address, size, marker)  # type: ignore[call-arg]
+
+
 def _matrix_view(a: npt.NDArray[Any], rows: int, cols: int) -> npt.NDArray[Any]:
     """``a.reshape((rows, cols))`` for a C-contiguous 1-D ``a`` of ``rows * cols`` entries (a view).
 
@@ -70,3 +118,5 @@ def _reshaped(a: npt.NDArray[Any], rows: int, cols: int) -> npt.NDArray[Any]:
 
 _CONFIG: Any = nb.config  # (set from the environment at import: untyped)
 matrix_view = _reshaped if _CONFIG.DISABLE_JIT else nb.njit(cache=True, inline="always")(_matrix_view)
+# (no Python version: without the compiler the controller passes its arrays instead)
+array_at = nb.njit(cache=True, inline="always")(_array_at_impl)

@@ -51,6 +51,7 @@ from robustik.controller.step import (
     STUCK,
     TASK_BOUNDED,
     control_cycle,
+    control_cycle_at,
 )
 from robustik.controller.task import (
     MESSAGES,
@@ -306,24 +307,32 @@ def _same_command(a: FloatArray, b: FloatArray, mask: FloatArray, tool: bool) ->
 
 
 def _compiled_step(frames: FloatArray, buffers: tuple[npt.NDArray[np.generic], ...]) -> Callable[..., int]:
-    """The compiled step for these argument types, called without numba's dispatch (or the dispatcher).
+    """The compiled step, called as ``step(Tt, address)`` (``address`` that of the buffers' table).
 
-    A numba dispatcher finds the compiled version for its arguments' types on every call (about
-    0.4 us of a 5 us step, with the eight arrays it then took). The controller's arguments never
-    change type: its buffers are its own, and a command reaches the call only as a C-contiguous
-    2-d float64 array (anything else is converted first; the step itself refuses a shape other
-    than (4, 4), and only reads the command, so a read-only one is as good). So the version
-    compiled for them (by :meth:`Controller._warm_up`) is called directly; where numba does not
-    expose it, the dispatcher.
+    The step takes its buffers by address (:func:`~robustik.controller.step.control_cycle_at`): they
+    never change, and numba unpacks an array argument at about 60 ns, an integer at a few. And the
+    version compiled for these argument types is called directly, without the dispatcher, which
+    would find it on every call: a command reaches the call only as a C-contiguous 2-d float64
+    array (anything else is converted first; the step refuses a shape other than (4, 4), and only
+    reads the command, so a read-only one is as good). Without the compiler
+    (``NUMBA_DISABLE_JIT=1``, for debugging) it is :func:`~robustik.controller.step.control_cycle`
+    with the arrays; where numba does not expose the compiled version, the dispatcher.
     """
-    try:
-        import numba
+    import numba
 
+    if cast(Any, numba.config).DISABLE_JIT:
+
+        def step(Tt: FloatArray, address: int) -> int:
+            return int(cast(Any, control_cycle)(frames, Tt, *buffers))
+
+        return step
+    try:
         typeof = cast("Callable[[object], object]", numba.typeof)
-        key = tuple(typeof(a) for a in (frames, np.eye(4), *buffers))
-        entry: Callable[..., int] = cast(Any, control_cycle).overloads[key].entry_point
+        entry: Callable[..., int] = (
+            cast(Any, control_cycle_at).overloads[(typeof(np.eye(4)), typeof(0))].entry_point
+        )
     except (AttributeError, KeyError, TypeError):  # pragma: no cover - another numba
-        return cast("Callable[..., int]", control_cycle)
+        return cast("Callable[..., int]", control_cycle_at)
     return entry
 
 
@@ -618,6 +627,9 @@ class Controller:
         self._ready = False
         # The compiled step's arguments after the command, and the step itself (see _compiled_step).
         self._buffers = (self._floats, self._iscratch, *self._kernel)
+        # Their addresses, as the compiled step takes them (the buffers are never replaced).
+        self._table = kernel.address_table(frames, self._buffers)
+        self._address = int(self._table.ctypes.data)
         self._warm_up()
         self._control_cycle = _compiled_step(self._frames, self._buffers)
 
@@ -769,7 +781,7 @@ class Controller:
         # (32, 8), cheaper to read than its flags; the compiled step refuses another shape.
         plain = self._plain and mask is None
         if plain and type(T) is np.ndarray and T.dtype is _F64 and T.strides == (32, 8):
-            flags = self._control_cycle(self._frames, T, *self._buffers)
+            flags = self._control_cycle(T, self._address)
             if flags < 0 or flags & STUCK:
                 self._settle(T, flags, None)
         else:
@@ -807,7 +819,7 @@ class Controller:
         T = target_pose
         plain = self._plain and mask is None
         if plain and type(T) is np.ndarray and T.dtype is _F64 and T.strides == (32, 8):
-            flags = self._control_cycle(self._frames, T, *self._buffers)  # the plain step (see step)
+            flags = self._control_cycle(T, self._address)  # the plain step (see step)
             if flags < 0 or flags & STUCK:
                 self._settle(T, flags, None)
         else:
@@ -834,7 +846,7 @@ class Controller:
             self._mask_overridden = False
         if self._callables:
             self.scheme.set_callable_distances(self._st.q)  # type: ignore[attr-defined]
-        self._settle(Tt, self._control_cycle(self._frames, Tt, *self._buffers), mask)
+        self._settle(Tt, self._control_cycle(Tt, self._address), mask)
 
     def _settle(self, Tt: FloatArray, flags: int, mask: npt.ArrayLike | None) -> None:
         """After the compiled step: a rejected command raises, a search finishes or starts."""
@@ -1017,9 +1029,11 @@ class Controller:
         done here, on copies of the buffers, it does not delay the first control cycle or the first
         recovery of a real-time loop.
         """
-        if not getattr(control_cycle, "signatures", True):  # (a numba dispatcher: its loaded types)
-            copies: list[Any] = [np.copy(b) for b in self._buffers]
-            control_cycle(self._frames, np.eye(4), *copies)
+        if not getattr(control_cycle_at, "signatures", True):  # (a numba dispatcher: its loaded types)
+            copies = tuple(np.copy(b) for b in self._buffers)
+            frames = np.copy(self._frames)
+            table = kernel.address_table(frames, copies)
+            control_cycle_at(np.eye(4), int(table.ctypes.data))  # (on copies, which outlive the call)
         # The scheme's distances as the server reads them for every reply (for SingularValues, the
         # kernel that computes the singular values an update left out): loaded now, not in a reply.
         _ = self.scheme.distances

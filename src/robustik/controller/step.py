@@ -35,7 +35,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from robustik._views import matrix_view
+from robustik._views import array_at, matrix_view
 from robustik.controller.bounds import RELAXED_ACCELERATION, braking_step, step_bounds_into
 from robustik.controller.foresight import (
     FORESIGHT,
@@ -96,7 +96,9 @@ __all__ = [
     "Params",
     "Scratch",
     "State",
+    "address_table",
     "control_cycle",
+    "control_cycle_at",
     "int_scratch_size",
     "params_size",
     "params_views",
@@ -1224,3 +1226,50 @@ def control_cycle(
     # 10. commit
     _commit_stage(Tt, st, sc, pr, wq, flags)
     return flags
+
+
+# control_cycle_at's table of addresses: the frames' address, rows and columns, then the address and
+# length of each buffer (the state, scratch and parameters; the int scratch; the scheme's ints and
+# floats).
+TABLE = 11
+_FLOATS = np.zeros(0)  # (the dtype of array_at's views)
+_INTS = np.zeros(0, dtype=np.int64)
+
+
+def address_table(frames: FloatArray, buffers: tuple[npt.NDArray[Any], ...]) -> npt.NDArray[np.int64]:
+    """The table of addresses that :func:`control_cycle_at` takes for ``control_cycle(frames, Tt, *buffers)``.
+
+    The arrays must outlive every call with the table (it keeps no reference to them), and are
+    checked here: C-contiguous, of float64 (frames; the first and last buffers) or int64 (the others).
+
+    Raises:
+        TypeError: an array of another layout or dtype.
+    """
+    kinds = (np.float64, np.int64, np.int64, np.float64)
+    if len(buffers) != 4 or frames.ndim != 2 or frames.dtype != np.float64 or not frames.flags.c_contiguous:
+        raise TypeError("frames must be a C-contiguous 2-D float64 array, with four buffers")
+    table = [frames.ctypes.data, frames.shape[0], frames.shape[1]]
+    for buffer, kind in zip(buffers, kinds, strict=True):
+        if buffer.ndim != 1 or buffer.dtype != kind or not buffer.flags.c_contiguous:
+            raise TypeError(f"each buffer must be a C-contiguous 1-D {np.dtype(kind)} array")
+        table += [buffer.ctypes.data, buffer.shape[0]]
+    return np.array(table, dtype=np.int64)
+
+
+@_compiled_uncounted
+def control_cycle_at(Tt: FloatArray, table: int) -> int:
+    """:func:`control_cycle` with every array but the command given by one address, ``table``'s.
+
+    ``table`` is the address of :func:`address_table`'s array. This is the controller's own call:
+    numba unpacks each array argument at about 60 ns and an integer at a few, so the five arrays
+    that never change cost each step as arguments (measured on replayed exact paths, paired with
+    the call that takes them: 0.06-0.18 µs). Nothing is checked here (a stale table reads freed
+    memory): the controller keeps the arrays and the table.
+    """
+    t = array_at(table, TABLE, _INTS)
+    frames = matrix_view(array_at(t[0], t[1] * t[2], _FLOATS), t[1], t[2])
+    buffer = array_at(t[3], t[4], _FLOATS)
+    iscratch = array_at(t[5], t[6], _INTS)
+    ints = array_at(t[7], t[8], _INTS)
+    floats = array_at(t[9], t[10], _FLOATS)
+    return control_cycle(frames, Tt, buffer, iscratch, ints, floats)
