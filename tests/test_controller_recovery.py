@@ -104,12 +104,12 @@ def test_a_controller_is_ready_to_step_when_built():
     # it, for the step and for the recovery's IK, so that the first cycles of a loop do not wait.
     code = (
         "from robustik import Controller, robots\n"
-        "from robustik.controller.step import control_cycle\n"
+        "from robustik.controller.step import control_cycle_at\n"
         "from robustik.ik import _ik_single\n"
-        "assert not control_cycle.signatures and not _ik_single.signatures\n"
+        "assert not control_cycle_at.signatures and not _ik_single.signatures\n"
         "import threading\n"
         "Controller(robots.puma560())\n"
-        "assert control_cycle.signatures and _ik_single.signatures\n"
+        "assert control_cycle_at.signatures and _ik_single.signatures\n"
         "assert any(t.name.startswith('robustik-recovery') for t in threading.enumerate())\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)

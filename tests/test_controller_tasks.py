@@ -438,9 +438,10 @@ def test_step_into_matches_step_and_gives_the_velocity(ur5):
 def test_the_direct_call_of_the_compiled_step_matches_numbas_dispatch(ur5):
     """The controller calls its compiled step's entry point with its buffers' addresses; numba's
     dispatcher of the step that takes the arrays themselves is the reference."""
-    from robustik.controller.step import control_cycle
+    from robustik.controller.step import control_cycle, control_cycle_at
 
     a, b = Controller(ur5), Controller(ur5)
+    assert a._control_cycle is not control_cycle_at  # (the compiled version itself, not the dispatcher)
 
     def reference_step(T, address):
         return control_cycle(b._frames, T, *b._buffers)
@@ -462,9 +463,11 @@ def test_the_direct_call_of_the_compiled_step_matches_numbas_dispatch(ur5):
 
 
 def _addresses(controller):
-    arrays = (controller._frames, *controller._buffers)
-    table = [arrays[0].ctypes.data, *arrays[0].shape]
-    for a in arrays[1:]:
+    # (each array from where it lives, not from the tuple the table was built from)
+    ints, floats = controller.scheme.kernel
+    frames = controller._frames
+    table = [frames.ctypes.data, *frames.shape]
+    for a in (controller._floats, controller._iscratch, ints, floats):
         table += [a.ctypes.data, a.shape[0]]
     return table
 

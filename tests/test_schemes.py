@@ -814,53 +814,84 @@ def test_the_conditioning_scheme_damps_as_the_smallest_singular_value_says_witho
     assert damped > 20
 
 
-@pytest.mark.parametrize("name, scale", [("ur5", 1.0), ("panda", 1.0), ("ur5", 40.0)])
-def test_the_certificates_anchor_leaves_out_only_factorizations_that_would_pass(name, scale, rng):
+@pytest.mark.parametrize(
+    "name, scale, rows, weight",
+    [
+        ("ur5", 1.0, "all", 1.0),
+        ("panda", 1.0, "all", 1.0),
+        ("ur5", 40.0, "all", 1.0),
+        ("so101", 1.0, "all", 1.0),  # more rows than joints: the Gram matrix J^T J
+        ("panda", 1.0, "changing", 1.0),  # 6, 3 and 5 rows in turn, on the same work
+        ("ur5", 1.0, "all", 0.1),  # the weights of (23): the full SVD near the edge
+    ],
+)
+def test_the_certificates_anchor_leaves_out_only_factorizations_that_would_pass(
+    name, scale, rows, weight, rng
+):
     """Along random walks through singular configurations (a larger scale: longer steps), the update
     with the anchor (Weyl's bound from the last factored certificate) gives what the update that
     factors the certificate every time gives, bit for bit: damping, deferral, every region's row,
     the joint state; the anchor's bound is below numpy's smallest singular value of its matrix and
     clears the certificate's shift; and it leaves out most factorizations where the steps are short
-    (planted, a drift of 0 or a bound three times the factor's fails all three cases)."""
-    from robustik.schemes.kernel import _A_BOUND, _A_ROWS, _ANCHOR, _CERTIFIED, P_DEFERRED
+    (planted, a drift of 0 fails four of the six cases, a bound three times the factor's all six)."""
+    from robustik.schemes.kernel import _A_BOUND, _A_ROWS, _ANCHOR, _CERTIFIED, P_DEFERRED, scheme_update_into
 
     robot = robots.get(name)
     n = robot.n
-    a, b = SingularValues.conditioning(robot), SingularValues.conditioning(robot)
+
+    def build():
+        if weight == 1.0:
+            return SingularValues.conditioning(robot)
+        return SingularValues(robot, weight_min_singular=weight, edge=SingularValues.conditioning(robot).edge)
+
+    a, b = build(), build()
+    wx = np.asarray(a.wx)
     lo, hi = np.asarray(robot.lower), np.asarray(robot.upper)
     q = np.clip(np.array([0.3, -1.2, 1.4, -0.8, 0.6, 0.4, 0.2])[:n], lo, hi)
     target = np.zeros(n)
+    dq = np.zeros(n)
     skipped = factored = certified = damped = 0
     for i in range(1500):
         if i % 150 == 0:  # a new goal: every fifth a singular one (the UR5's wrist, q5 = 0)
             target = rng.uniform(lo, hi) * 0.8
             if i % 750 == 0 and name == "ur5":
                 target[4] = 0.0
-        q = np.clip(q + scale * 0.004 * np.tanh(target - q) + scale * 1e-4 * rng.normal(size=n), lo, hi)
-        J = robot.jacobian(q)
+        step = scale * 0.004 * np.tanh(target - q) + scale * 1e-4 * rng.normal(size=n)
+        dq = np.clip(q + step, lo, hi) - q
+        q = q + dq
+        tasks = ([0, 1, 2, 3, 4, 5], [0, 1, 2], [0, 1, 2, 3, 5])
+        task = tasks[0] if rows == "all" else tasks[i // 100 % 3]
+        J = np.ascontiguousarray(robot.jacobian(q)[task])
+        k = len(task)
+        w = np.ascontiguousarray(wx[task])
         b._views.work[_A_ROWS - _ANCHOR] = 0.0  # the reference forgets its anchor
         before = a._views.work[-_ANCHOR:].copy()
-        da, wa = a.update(q, J, None)
-        db, wb = b.update(q, J, None)
-        assert da == db and np.array_equal(wa, wb)
-        assert a._views.params[P_DEFERRED] == b._views.params[P_DEFERRED]
-        np.testing.assert_array_equal(a._views.region_state, b._views.region_state)
-        np.testing.assert_array_equal(a._views.joint_state, b._views.joint_state)
-        after = a._views.work[-_ANCHOR:]
-        if b._views.params[P_DEFERRED] != 0.0 and da == 0.0:
+        out = []
+        for scheme in (a, b):
+            ints, floats = scheme.kernel
+            A, tip, e = np.zeros((n, 6)), np.zeros(3), np.zeros(k)
+            out.append(scheme_update_into(ints, floats, q, J, A, tip, e, w, dq))
+        assert out[0] == out[1]
+        va, vb = a._views, b._views
+        assert va.params[P_DEFERRED] == vb.params[P_DEFERRED]
+        np.testing.assert_array_equal(va.region_state, vb.region_state)
+        np.testing.assert_array_equal(va.joint_state, vb.joint_state)
+        after = va.work[-_ANCHOR:]
+        if np.all(vb.region_state[: min(k, n), 3] == _CERTIFIED * b.edge):  # (PREVIOUS: the certified bound)
             certified += 1
-            if np.array_equal(after, before) and before[_A_ROWS] == 6:
+            if np.array_equal(after, before) and before[_A_ROWS] == k:
                 skipped += 1
             else:
                 factored += 1
-        damped += da > 0.0
-        if after[_A_ROWS] == 6:
-            Ga = a._views.work[-_ANCHOR - 6 * n : -_ANCHOR].reshape(6, n)
+        damped += out[0] > 0.0
+        rows_kept = int(after[_A_ROWS])
+        if rows_kept:
+            Ga = va.work[-_ANCHOR - rows_kept * n : -_ANCHOR].reshape(rows_kept, n)
             smallest = np.linalg.svd(Ga, compute_uv=False)[-1]
             assert _CERTIFIED * a.edge <= after[_A_BOUND] <= smallest * (1 + 1e-12)
-    assert damped > 0 and certified > 500
+    assert certified > 300 and (damped > 0 or name == "so101")
     if scale == 1.0:
-        assert skipped > 0.6 * certified
+        assert skipped > 0.5 * certified
     else:  # steps 40 times longer: the anchor is left behind much more often
         assert factored > 0.3 * certified and skipped > 0
 

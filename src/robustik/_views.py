@@ -6,7 +6,9 @@ Each compiled step names the parts of its buffers as views (``robustik.controlle
 and calls a helper of its runtime to find the strides, about 26 ns a call here (a 1-D slice costs
 1 ns), so the views alone took some 0.6-0.8 µs of a 4-6 µs step. A slice of a C-contiguous 1-D
 array is C-contiguous, and its (rows, cols) view needs nothing but the shape and strides:
-:func:`matrix_view` builds it directly.
+:func:`matrix_view` builds it directly. And :func:`array_at` makes a 1-D array from an address and a
+size, so that a compiled entry can take buffers that never change as one integer instead of as
+arrays (numba unpacks each array argument at about 60 ns).
 """
 
 from __future__ import annotations

@@ -356,8 +356,9 @@ _GRAM_ROUNDING = 1e-12
 _ANCHOR = 2
 _A_BOUND = 0
 _A_ROWS = 1
-# The lower bound from the certificate's factor is taken this much smaller than computed (the
-# inverse of the factor is accurate to about m cond(L) eps relative).
+# The lower bound from the certificate's factor is taken this much smaller than computed. (The
+# guard that matters is the certificate's rounding margin, left out of the bound: the error of
+# 1 / ||L^-1||_F^2 is at most about m eps ||L||^2 <= m eps trace, far below that margin.)
 _ANCHOR_SAFETY = 1e-6
 
 
@@ -609,8 +610,9 @@ def singular_values_update_into(
     the same for any distance below the edge, and outside the edge the ramp is 1 either way.
 
     Most updates need not factor anything for that certificate. An update that factors it keeps G
-    as an anchor, with a lower bound on its smallest singular value from the factor (the certificate's
-    shift plus the inverse of ``||L^-1||_F^2``). By Weyl's inequality a later G's smallest singular
+    as an anchor, with a lower bound on its smallest singular value from the factor (the square root
+    of the edge's bound squared plus the inverse of ``||L^-1||_F^2``: the shift without its rounding
+    margin, which covers the rounding). By Weyl's inequality a later G's smallest singular
     value is at least that bound less ``||G - G_a||_F``: where that clears the certificate's shift
     with four times its rounding margin, the factorization would succeed, and it is left out. On
     exact paths this leaves out the factorization in 60-95 % of the certified updates, each about
