@@ -562,7 +562,7 @@ def _bounded_solve(
         sc.b[k] = s
         rows = k + 1
     G, b = sc.G[:rows], sc.b[:rows]
-    shared = factored and damping == 0.0 and rows == k and n > k
+    shared = factored and damping == 0.0 and rows == k  # (factored: a redundant arm, n > k)
     if shared:  # (the same sums in the same order: bit for bit the factor the solve would form)
         m = max(k, n)
         for i in range(k * k):
