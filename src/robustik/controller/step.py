@@ -738,9 +738,15 @@ def _foresight_stage(
     far = s[S_GAIN] > 0.0 and k == 6 and not tool
     here = math.nan  # the current configuration's score: the probe's steering needs it
     if far:
+        # The self-motion stage left the factor of these rows with the joint weights in the work;
+        # with every weight 1 it is the score's own (the same sums in the same order).
+        unweighted = True
+        for j in range(n):
+            if wq[j] != 1.0:
+                unweighted = False
         here = score_into(
             st.q, sc.Jt[:k], sc.vk[:k], sc.wk[:k], pr.lower, pr.upper, vmax, amax, weights, pr.ones,
-            sc.foresight_work, False,
+            sc.foresight_work, unweighted,
         )  # fmt: skip
     if far:
         probe_step(
