@@ -456,6 +456,38 @@ def test_reset_forgets_an_error_left_to_correct():
         assert used.flags == fresh.flags
 
 
+def test_reset_forgets_the_last_solves_states():
+    # Each bounded solve starts its search from the states the last cycle's ended with; after a
+    # reset the first one starts cold, so that the controller runs bit for bit like a fresh one
+    # along a run that holds joints at their bounds.
+    from robustik.controller import step as kernel
+    from robustik.sim.tracking import hard_run
+
+    robot = robots.ur5()
+    q0 = NOMINAL["ur5"]
+    run = hard_run(robot, q0)
+    used = Controller(robot)
+    used.reset(q0)
+    for i, T in enumerate(run.targets):
+        used.step(T)
+        if i > 100 and (used.last.speed_limited or used.last.accel_limited):
+            break  # (with joints held at their bounds)
+    assert i < len(run.targets) - 1
+    assert np.any(np.isin(used.state().solve_states, (-1, 1)))
+    used.reset(q0)
+    assert not np.any(used.state().solve_states)
+    fresh = Controller(robot)
+    fresh.reset(q0)
+    held = 0
+    far = transl(0.05, -0.03, 0.02) @ robot.fk(q0)  # (the first step's search: from rest, bounded)
+    for T in [far] * 30 + list(run.targets):
+        np.testing.assert_array_equal(used.step(T), fresh.step(T))
+        # (the same search, not only its end: a start from other states takes other free solves)
+        assert used._sc.out[kernel.O_SOLVES] == fresh._sc.out[kernel.O_SOLVES]
+        held += used.last.speed_limited or used.last.accel_limited
+    assert held > 50
+
+
 def test_only_an_error_left_by_a_shortened_or_weighted_step_is_split_off():
     # The state's left_error says that the next step splits off the command's motion. A damped step
     # leaves its residual to the next step's dx = e (the fast path); a shortened one (here: a far

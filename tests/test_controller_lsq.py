@@ -162,3 +162,53 @@ def test_the_foresights_factor_is_the_one_the_solve_forms(k, rng):
             results.append((z, state, solves))
         (z0, s0, n0), (z1, s1, n1) = results
         assert n0 == n1 and np.array_equal(s0, s1) and np.array_equal(z0, z1)
+
+
+@pytest.mark.parametrize("n", [3, 6, 7, 8])
+@pytest.mark.parametrize("alpha", [0.0, 1e-3, 0.1])
+def test_a_warm_start_reaches_the_same_minimiser(n, alpha, rng):
+    # The controller starts each cycle's search from the states the last one ended with: from any
+    # states the search must reach scipy's minimiser (damped: unique) or its minimum (undamped).
+    states = np.array([AT_LOWER, FREE, AT_UPPER, FIXED])
+    searched = 0
+    for _ in range(120):
+        G, b, A, rhs, lo, hi = _problem(rng, n, alpha)
+        ref = lsq_linear(A, rhs, bounds=(lo, hi), method="bvls", tol=1e-15)
+        warm = rng.choice(states, size=n)
+        z, state, solves = bounded_lsq(G, b, alpha, lo, hi, warm=warm)
+        searched += solves > 1
+        assert np.all(z >= lo) and np.all(z <= hi)
+        if alpha > 0.0:
+            np.testing.assert_allclose(z, ref.x, rtol=0, atol=1e-9 * (1 + np.abs(ref.x).max()))
+        else:
+            floor = 1e-12 * max(1.0, float(np.sum(G * G)))
+            assert _cost(A, rhs, z) <= _cost(A, rhs, ref.x) + 1e-14 * float(b @ b) + 2 * floor * float(z @ z)
+        np.testing.assert_array_equal(z[state == AT_LOWER], lo[state == AT_LOWER])
+        np.testing.assert_array_equal(z[state == AT_UPPER], hi[state == AT_UPPER])
+    assert searched > 60  # (most of these boxes hold the unconstrained minimiser out)
+
+
+@pytest.mark.parametrize("n", [6, 7])
+def test_a_warm_start_from_the_solutions_states_takes_one_more_solve(n, rng):
+    # Started from the states of the solution itself, the search needs the unconstrained solve
+    # and one with those states held, where a cold start releases or blocks variables one solve at
+    # a time; the minimiser is the same.
+    colder = 0
+    for _ in range(120):
+        G, b, _, _, lo, hi = _problem(rng, n, 1e-3)
+        z0, state0, solves0 = bounded_lsq(G, b, 1e-3, lo, hi)
+        if solves0 == 1:
+            continue  # (inside the box: no search)
+        z, state, solves = bounded_lsq(G, b, 1e-3, lo, hi, warm=state0)
+        assert solves == 2
+        np.testing.assert_array_equal(state, state0)
+        np.testing.assert_allclose(z, z0, rtol=0, atol=1e-12 * (1 + np.abs(z0).max()))
+        colder += solves0 > 2
+    assert colder > 20
+
+
+def test_a_bad_warm_start_is_refused():
+    G = np.eye(6)
+    for warm in (np.zeros(5, dtype=np.int64), np.full(6, 3), np.zeros(6)):
+        with pytest.raises(InvalidInput):
+            bounded_lsq(G, np.ones(6), 0.0, -np.ones(6), np.ones(6), warm=warm)

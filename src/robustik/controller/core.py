@@ -207,6 +207,9 @@ class ControllerState:
         posture: (n,) the posture objective's reference.
         command_velocity: (6,) the estimate of the command's velocity [m/s; rad/s].
         ramps: (n,) the scheme's joint-limit ramps.
+        solve_states: (n,) the state of each joint's variable at the end of the last bounded
+            solve (``robustik.controller.lsq``: 0 free, -1 at its lower bound, 1 at its upper, 2
+            fixed), where the next solve's search starts; all free after a reset.
     """
 
     q: FloatArray
@@ -217,6 +220,7 @@ class ControllerState:
     posture: FloatArray
     command_velocity: FloatArray
     ramps: FloatArray
+    solve_states: npt.NDArray[np.int64]
 
 
 def _is_real(value: object) -> bool:
@@ -706,6 +710,7 @@ class Controller:
             raise InvalidInput(f"q0 is outside the joint limits at {bad}")
         self.scheme.reset(q)
         self._state[:] = 0.0
+        self._iscratch[:] = 0  # (FREE: no warm start from before the reset)
         memory = self._st.probe[self.robot.n :]
         memory[PROBE_BEST : PROBE_BEST + 2] = np.inf
         memory[PROBE_NEAR : PROBE_NEAR + 2] = np.nan
@@ -753,6 +758,7 @@ class Controller:
             posture=st.posture.copy(),
             command_velocity=st.velocity.copy(),
             ramps=np.array(self.scheme.ramps, dtype=float),
+            solve_states=self._iscratch[5 * st.q.shape[0] :].copy(),
         )
 
     def _require_ready(self) -> None:

@@ -201,6 +201,7 @@ def bounded_lsq_into(
     index: npt.NDArray[np.int64],
     work: FloatArray,
     factored: bool = False,
+    warm: npt.NDArray[np.int64] | None = None,
 ) -> int:
     r"""Minimise ``||b - G z||^2 + alpha ||z||^2`` over ``lo <= z <= hi``; no allocation.
 
@@ -218,6 +219,13 @@ def bounded_lsq_into(
         factored: Whether ``work[m*m : m*m + k*k]`` (``m = max(k, n)``) already holds the lower
             Cholesky factor of ``G G^T + alpha I`` as :func:`factor_floored` leaves it, for a G of
             more columns than rows (the first solve, every variable free, then takes it).
+        warm: (n,) states of a similar problem's solution (the previous control cycle's), or
+            ``None``. Where the unconstrained minimiser is outside the box, the search starts with
+            the variables that ``warm`` holds at a bound held there and the others free (at the
+            unconstrained minimiser clipped into the box), instead of holding every variable that
+            minimiser puts beyond a bound and releasing them one free solve at a time. The
+            minimiser is the same where it is unique (the search's path, and so the last bits, may
+            differ).
 
     Returns:
         The number of free solves (>= 1); ``-1`` for inconsistent shapes, an empty box or NaN.
@@ -265,6 +273,21 @@ def bounded_lsq_into(
             held = True
     if not held:
         return solves  # the unconstrained minimiser is inside the box
+    if warm is not None:
+        # Start from the held set of the similar problem instead (its other variables free, at the
+        # clipped minimiser): still a feasible point, and most often the solution's own set.
+        for j in range(n):
+            if state[j] == FIXED:
+                continue
+            if warm[j] == AT_LOWER:
+                z[j] = lo[j]
+                state[j] = AT_LOWER
+            elif warm[j] == AT_UPPER:
+                z[j] = hi[j]
+                state[j] = AT_UPPER
+            else:
+                z[j] = min(max(cand[j], lo[j]), hi[j])
+                state[j] = FREE
     scale = 0.0
     for i in range(k):
         scale = max(scale, abs(b[i]))
@@ -328,23 +351,39 @@ def bounded_lsq_into(
 
 
 def bounded_lsq(
-    G: npt.ArrayLike, b: npt.ArrayLike, alpha: float, lo: npt.ArrayLike, hi: npt.ArrayLike
+    G: npt.ArrayLike,
+    b: npt.ArrayLike,
+    alpha: float,
+    lo: npt.ArrayLike,
+    hi: npt.ArrayLike,
+    warm: npt.ArrayLike | None = None,
 ) -> tuple[FloatArray, npt.NDArray[np.int64], int]:
     """:func:`bounded_lsq_into` for Python callers: ``(z, state, solves)``.
 
+    ``warm``: (n,) states to start the search from (:data:`AT_LOWER`, :data:`FREE`,
+    :data:`AT_UPPER` or :data:`FIXED`, as ``state`` returns them), or ``None``.
+
     Raises:
-        InvalidInput: inconsistent shapes, an empty or infinite box, NaN.
+        InvalidInput: inconsistent shapes, an empty or infinite box, NaN, or a ``warm`` that is
+            not n states.
     """
     Ga = np.ascontiguousarray(G, dtype=float)
     if Ga.ndim != 2:
         raise InvalidInput(f"G must be a 2-D array, got shape {Ga.shape}")
     k, n = Ga.shape
     ba, la, ha = (np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (b, lo, hi))
+    wa = None
+    if warm is not None:
+        wa = np.asarray(warm)
+        states = (AT_LOWER, FREE, AT_UPPER, FIXED)
+        if wa.shape != (n,) or wa.dtype.kind not in "iu" or not np.all(np.isin(wa, states)):
+            raise InvalidInput(f"warm must be {n} states among {states}, got {warm!r}")
+        wa = np.ascontiguousarray(wa, dtype=np.int64)
     z = np.empty(n)
     state = np.empty(n, dtype=np.int64)
     index = np.empty(n, dtype=np.int64)
     work = np.empty(lsq_work_size(k, n))
-    solves = bounded_lsq_into(Ga, ba, float(alpha), la, ha, z, state, index, work)
+    solves = bounded_lsq_into(Ga, ba, float(alpha), la, ha, z, state, index, work, False, wa)
     if solves < 0:
         raise InvalidInput("bounded_lsq: inconsistent shapes, an empty or infinite box, or NaN")
     return z, state, solves

@@ -51,7 +51,7 @@ from robustik.controller.foresight import (
     project_factored,
     score_into,
 )
-from robustik.controller.lsq import AT_LOWER, AT_UPPER, FIXED, bounded_lsq_into, lsq_work_size
+from robustik.controller.lsq import AT_LOWER, AT_UPPER, FIXED, FREE, bounded_lsq_into, lsq_work_size
 from robustik.controller.redundancy import (
     _ROOM,
     LIMIT_BARRIER,
@@ -313,8 +313,13 @@ def params_size(n: int) -> int:
 
 
 def int_scratch_size(n: int) -> int:
-    """Length of the int64 scratch: the solve's states, an index, which bound holds each joint, zeros."""
-    return 5 * n
+    """Length of the int64 scratch: states, an index, the bounds' makers, zeros, the last solve's states.
+
+    The solve's states, an index, which bound made each end of each joint's interval, zeros (every
+    variable free), and the states the last cycle's bounded solve ended with (the next one's warm
+    start).
+    """
+    return 6 * n
 
 
 @nb.njit(cache=True, inline="always")
@@ -521,6 +526,7 @@ def _bounded_solve(
     reference: FloatArray,
     previous: FloatArray,
     factored: bool,
+    warm: IntArray,
 ) -> int:
     """The weighted cost (17) minimised over the box, into ``sc.z`` and ``sc.dq_requested``; flags.
 
@@ -535,6 +541,10 @@ def _bounded_solve(
     ``factored``: the foresight's direction was found this cycle on the factor of the same task
     rows (:func:`~robustik.controller.foresight.null_direction_into`), ``G G^T`` with these
     weights: undamped and without the curvature's row, the solve's first factorization is that one.
+
+    ``warm``: the states the last cycle's solve ended with; the search starts from them where the
+    unconstrained minimiser is outside the box (:func:`~robustik.controller.lsq.bounded_lsq_into`),
+    and they are replaced by this solve's.
     """
     n = wq.shape[0]
     k = int(sc.out[O_ROWS])
@@ -567,8 +577,10 @@ def _bounded_solve(
         m = max(k, n)
         for i in range(k * k):
             sc.lsq_work[m * m + i] = sc.foresight_work[k * n + k * k + i]
-    solves = bounded_lsq_into(G, b, damping, sc.zlo, sc.zhi, sc.z, state, index, sc.lsq_work, shared)
+    solves = bounded_lsq_into(G, b, damping, sc.zlo, sc.zhi, sc.z, state, index, sc.lsq_work, shared, warm)
     sc.out[O_SOLVES] = solves
+    for j in range(n):
+        warm[j] = state[j] if solves > 0 else FREE
     for j in range(n):
         sc.z[j] += reference[j]
         sc.zlo[j] += reference[j]
@@ -1134,7 +1146,7 @@ def control_cycle(
     Returns:
         The step's flags (>= 0), or minus a code of :mod:`robustik.controller.task` (nothing changed).
     """
-    n = iscratch.shape[0] // 5  # the chain's variables (fewer than its joints with mimic joints)
+    n = iscratch.shape[0] // 6  # the chain's variables (fewer than its joints with mimic joints)
     a = state_size(n)
     b = a + scratch_size(n)
     st = state_views(buffer[:a], n)
@@ -1144,6 +1156,7 @@ def control_cycle(
     index = iscratch[n : 2 * n]
     which = iscratch[2 * n : 4 * n]
     every = iscratch[4 * n : 5 * n]  # all zeros: every variable FREE (the null space of all joints)
+    warm = iscratch[5 * n : 6 * n]  # the states the last cycle's bounded solve ended with
     # 1. command
     code = check_command(Tt)
     if code != OK:
@@ -1202,7 +1215,7 @@ def control_cycle(
                 redundant = int(pr.settings[S_OBJECTIVE]) != NO_OBJECTIVE and n > k
                 _self_motion_stage(st, sc, pr, wq, every, index, redundant)
                 factored = redundant and int(pr.settings[S_OBJECTIVE]) == FORESIGHT
-                flags |= _bounded_solve(sc, pr, wq, damping, vstate, index, sc.dq_f, st.dq, factored)
+                flags |= _bounded_solve(sc, pr, wq, damping, vstate, index, sc.dq_f, st.dq, factored, warm)
                 if not flags & HELD:
                     # 7. redundancy
                     _redundancy_stage(frames, Tt, st, sc, pr, wq, every, index)
