@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
@@ -173,7 +175,13 @@ def test_a_warm_start_reaches_the_same_minimiser(n, alpha, rng):
     searched = 0
     for _ in range(120):
         G, b, A, rhs, lo, hi = _problem(rng, n, alpha)
-        ref = lsq_linear(A, rhs, bounds=(lo, hi), method="bvls", tol=1e-15)
+        fixed = rng.random() < 0.2
+        if fixed:  # (a variable fixed now, whatever the warm states say of it)
+            lo[0] = hi[0] = 0.5 * (lo[0] + hi[0])
+            # (scipy takes no empty interval: the cold start, which matches it elsewhere)
+            ref = SimpleNamespace(x=bounded_lsq(G, b, alpha, lo, hi)[0])
+        else:
+            ref = lsq_linear(A, rhs, bounds=(lo, hi), method="bvls", tol=1e-15)
         warm = rng.choice(states, size=n)
         z, state, solves = bounded_lsq(G, b, alpha, lo, hi, warm=warm)
         searched += solves > 1
@@ -188,23 +196,33 @@ def test_a_warm_start_reaches_the_same_minimiser(n, alpha, rng):
     assert searched > 60  # (most of these boxes hold the unconstrained minimiser out)
 
 
-@pytest.mark.parametrize("n", [6, 7])
-def test_a_warm_start_from_the_solutions_states_takes_one_more_solve(n, rng):
-    # Started from the states of the solution itself, the search needs the unconstrained solve
-    # and one with those states held, where a cold start releases or blocks variables one solve at
-    # a time; the minimiser is the same.
-    colder = 0
-    for _ in range(120):
+def test_a_warm_start_saves_free_solves_and_an_empty_one_is_the_cold_start(rng):
+    # Started from the states of the solution itself, or of the problem with the task reversed (a
+    # command turning back), the search takes fewer free solves on average, never more than the
+    # cold start's most, and reaches the same minimiser (damped: unique); a warm start that holds
+    # nothing (after a reset, or after a cycle inside the box) is the cold start, bit for bit.
+    counts = {"solution": [], "reversed": []}
+    for trial in range(300):
+        n = 6 + trial % 2
         G, b, _, _, lo, hi = _problem(rng, n, 1e-3)
         z0, state0, solves0 = bounded_lsq(G, b, 1e-3, lo, hi)
         if solves0 == 1:
             continue  # (inside the box: no search)
-        z, state, solves = bounded_lsq(G, b, 1e-3, lo, hi, warm=state0)
-        assert solves == 2
-        np.testing.assert_array_equal(state, state0)
+        z, _, solves = bounded_lsq(G, b, 1e-3, lo, hi, warm=state0)
         np.testing.assert_allclose(z, z0, rtol=0, atol=1e-12 * (1 + np.abs(z0).max()))
-        colder += solves0 > 2
-    assert colder > 20
+        counts["solution"].append((solves0, solves))
+        zr, _, cold = bounded_lsq(G, -b, 1e-3, lo, hi)
+        z, _, solves = bounded_lsq(G, -b, 1e-3, lo, hi, warm=state0)
+        np.testing.assert_allclose(z, zr, rtol=0, atol=1e-12 * (1 + np.abs(zr).max()))
+        counts["reversed"].append((cold, solves))
+        z, state, solves = bounded_lsq(G, b, 1e-3, lo, hi, warm=np.full(n, FREE))
+        np.testing.assert_array_equal(z, z0)
+        np.testing.assert_array_equal(state, state0)
+        assert solves == solves0
+    for pairs in counts.values():
+        cold, warm = np.array(pairs).T
+        assert len(cold) > 100
+        assert warm.mean() < cold.mean() and warm.max() <= cold.max()
 
 
 def test_a_bad_warm_start_is_refused():
@@ -212,3 +230,11 @@ def test_a_bad_warm_start_is_refused():
     for warm in (np.zeros(5, dtype=np.int64), np.full(6, 3), np.zeros(6)):
         with pytest.raises(InvalidInput):
             bounded_lsq(G, np.ones(6), 0.0, -np.ones(6), np.ones(6), warm=warm)
+    # (the kernel itself refuses warm states of another length)
+    from robustik.controller.lsq import bounded_lsq_into, lsq_work_size
+
+    z, state, index = np.empty(6), np.empty(6, dtype=np.int64), np.empty(6, dtype=np.int64)
+    work = np.empty(lsq_work_size(6, 6))
+    args = (G, np.ones(6), 0.0, -np.ones(6), np.ones(6), z, state, index, work, False)
+    assert bounded_lsq_into(*args, np.zeros(5, dtype=np.int64)) == -1
+    assert bounded_lsq_into(*args, np.zeros(6, dtype=np.int64)) >= 1

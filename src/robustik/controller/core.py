@@ -207,9 +207,10 @@ class ControllerState:
         posture: (n,) the posture objective's reference.
         command_velocity: (6,) the estimate of the command's velocity [m/s; rad/s].
         ramps: (n,) the scheme's joint-limit ramps.
-        solve_states: (n,) the state of each joint's variable at the end of the last bounded
-            solve (``robustik.controller.lsq``: 0 free, -1 at its lower bound, 1 at its upper, 2
-            fixed), where the next solve's search starts; all free after a reset.
+        solve_states: (n,) the state of each joint's variable at the end of the last cycle's
+            bounded solve of the step (``robustik.controller.lsq``: 0 free, -1 at its lower bound,
+            1 at its upper, 2 fixed; not the refinement's, and kept through a cycle that held,
+            recovered or scaled), where the next one's search starts; all free after a reset.
     """
 
     q: FloatArray

@@ -220,12 +220,15 @@ def bounded_lsq_into(
             Cholesky factor of ``G G^T + alpha I`` as :func:`factor_floored` leaves it, for a G of
             more columns than rows (the first solve, every variable free, then takes it).
         warm: (n,) states of a similar problem's solution (the previous control cycle's), or
-            ``None``. Where the unconstrained minimiser is outside the box, the search starts with
-            the variables that ``warm`` holds at a bound held there and the others free (at the
-            unconstrained minimiser clipped into the box), instead of holding every variable that
-            minimiser puts beyond a bound and releasing them one free solve at a time. The
-            minimiser is the same where it is unique (the search's path, and so the last bits, may
-            differ).
+            ``None``. Where the unconstrained minimiser is outside the box, the search holds, of
+            the variables that minimiser puts beyond a bound, only those that ``warm`` holds at the
+            same bound, and starts the others free at the bound (instead of holding all of them
+            and releasing them one free solve at a time); where ``warm`` holds none of them, the
+            start is the same as without it. The minimum is the same. Where the minimiser is
+            unique (damped, or the solution's free columns of full column rank, at most k of them)
+            it is the same point, but for the last bits of the search's path; where it is not
+            (undamped, more free variables than rows), another point of the minimising set may
+            come out.
 
     Returns:
         The number of free solves (>= 1); ``-1`` for inconsistent shapes, an empty box or NaN.
@@ -239,6 +242,7 @@ def bounded_lsq_into(
         or state.shape[0] != n
         or index.shape[0] < n
         or work.shape[0] < lsq_work_size(k, n)
+        or (warm is not None and warm.shape[0] != n)
     ):
         return -1
     for j in range(n):
@@ -274,20 +278,17 @@ def bounded_lsq_into(
     if not held:
         return solves  # the unconstrained minimiser is inside the box
     if warm is not None:
-        # Start from the held set of the similar problem instead (its other variables free, at the
-        # clipped minimiser): still a feasible point, and most often the solution's own set.
+        # Hold only the clipped variables that the similar problem's solution also held at the same
+        # end; the other clipped ones start free at their bound (still a feasible point). Where
+        # none of them was held there, the start is the cold one.
+        same = False
         for j in range(n):
-            if state[j] == FIXED:
-                continue
-            if warm[j] == AT_LOWER:
-                z[j] = lo[j]
-                state[j] = AT_LOWER
-            elif warm[j] == AT_UPPER:
-                z[j] = hi[j]
-                state[j] = AT_UPPER
-            else:
-                z[j] = min(max(cand[j], lo[j]), hi[j])
-                state[j] = FREE
+            if (state[j] == AT_LOWER or state[j] == AT_UPPER) and warm[j] == state[j]:
+                same = True
+        if same:
+            for j in range(n):
+                if (state[j] == AT_LOWER or state[j] == AT_UPPER) and warm[j] != state[j]:
+                    state[j] = FREE
     scale = 0.0
     for i in range(k):
         scale = max(scale, abs(b[i]))
