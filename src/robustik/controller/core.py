@@ -209,8 +209,9 @@ class ControllerState:
         ramps: (n,) the scheme's joint-limit ramps.
         solve_states: (n,) the state of each joint's variable at the end of the last cycle's
             bounded solve of the step (``robustik.controller.lsq``: 0 free, -1 at its lower bound,
-            1 at its upper, 2 fixed; not the refinement's, and kept through a cycle that held,
-            recovered or scaled), where the next one's search starts; all free after a reset.
+            1 at its upper, 2 fixed; not the refinement's; kept through a cycle without a bounded
+            solve, all free after one that failed), where the next one's search starts; all free
+            after a reset.
     """
 
     q: FloatArray
