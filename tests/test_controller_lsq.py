@@ -198,7 +198,7 @@ def test_a_warm_start_reaches_the_same_minimiser(n, alpha, rng):
 
 def test_a_warm_start_saves_free_solves_and_an_empty_one_is_the_cold_start(rng):
     # Started from the states of the solution itself the search takes fewer free solves on average
-    # (on single problems it may take more: over 60 seeds the mean saving was 0.23-0.5 solves),
+    # (on single problems it may take more: over 60 seeds the mean saving was at least 0.23 solves),
     # and from those of the problem with the task reversed (a command turning back) it still
     # reaches the same minimiser (damped: unique); a warm start that holds nothing (after a reset,
     # or after a cycle inside the box) is the cold start, bit for bit.
