@@ -195,6 +195,36 @@ def test_the_foresight_score_matches_its_definition(rng):
         assert got == pytest.approx(_score(robot, q, velocity, wx, speed, accel, 0.25, 1.0, 0.3), rel=1e-9)
 
 
+def test_the_score_on_the_null_directions_factor_is_the_one_it_forms(rng):
+    # With the probe the controller scores its configuration on the factor that the self-motion
+    # stage's null_direction_into left in the work, where every joint weight is 1: bit for bit the
+    # score that forms its own factor. With other weights that factor is another matrix's.
+    robot = robots.panda()
+    n = robot.n
+    wx = default_task_weights(robot)
+    speed = np.array(robot.max_speed)
+    accel = speed / 0.1
+    weights = np.array([0.25, 1.0, 0.3])
+    ones = np.ones(n)
+    differs = 0
+    for trial in range(40):
+        q = robot.random_q(rng)
+        J = robot.jacobian(q)
+        velocity = rng.normal(size=6) * [0.2, 0.2, 0.2, 0.5, 0.5, 0.5]
+        args = (q, J, velocity, wx, robot.lower, robot.upper, speed, accel, weights, ones)
+        own = score_into(*args, np.empty(foresight_work_size(n)), False)
+        wq = ones if trial % 2 == 0 else rng.uniform(0.2, 1.0, n)
+        work = np.empty(foresight_work_size(n))
+        out = np.empty(n)
+        assert null_direction_into(J, wx, wq, rng.normal(size=n), out, np.empty(n), work)
+        shared = score_into(*args, work, True)
+        if trial % 2 == 0:
+            assert shared == own
+        else:
+            differs += shared != own
+    assert differs == 20
+
+
 @pytest.mark.parametrize("objective", ["posture", "mid"])
 def test_a_controllers_objective_moves_the_arm_in_the_null_space_of_its_task(objective):
     # Without refinement an undamped step inside its box is the bounded task step plus the

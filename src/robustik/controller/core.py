@@ -760,7 +760,7 @@ class Controller:
             posture=st.posture.copy(),
             command_velocity=st.velocity.copy(),
             ramps=np.array(self.scheme.ramps, dtype=float),
-            solve_states=self._iscratch[5 * st.q.shape[0] :].copy(),
+            solve_states=kernel.solve_states_of(self._iscratch).copy(),
         )
 
     def _require_ready(self) -> None:

@@ -104,6 +104,7 @@ __all__ = [
     "params_views",
     "scratch_size",
     "scratch_views",
+    "solve_states_of",
     "state_size",
     "state_views",
 ]
@@ -320,6 +321,12 @@ def int_scratch_size(n: int) -> int:
     start).
     """
     return 6 * n
+
+
+def solve_states_of(iscratch: IntArray) -> IntArray:
+    """The view of the int scratch that holds the states the last cycle's bounded solve ended with."""
+    n = iscratch.shape[0] // 6
+    return iscratch[5 * n :]
 
 
 @nb.njit(cache=True, inline="always")
