@@ -168,6 +168,9 @@ class StepRecord:
         task_bounded: Whether the task step was shortened: by the task-speed bounds (command far
             or unreachable) or by the correction's budget or braking.
         refined: Newton steps added within the cycle.
+        converged: Whether the kinematics at the new configuration found the step within the
+            refinement's tolerance (1e-9 m and rad) of its target, after ``refined`` Newton steps
+            (none where the predicted bend of the step already brought it there).
         task_mask: (6,) the row weights of the step's task (0: a row it left free).
         task_error: (6,) the error in the task's frame, zeros in the rows it left free.
     """
@@ -190,6 +193,7 @@ class StepRecord:
     limit_clamped: bool
     task_bounded: bool
     refined: int
+    converged: bool
     task_mask: FloatArray
     task_error: FloatArray
 
@@ -212,6 +216,12 @@ class ControllerState:
             1 at its upper, 2 fixed; not the refinement's; kept through a cycle without a bounded
             solve, all free after one that failed), where the next one's search starts; all free
             after a reset.
+        bend: (k,) what the task's motion over the last step added to its linear model ``J dq``
+            (the step's k task rows, in the task frame), measured by the kinematics at its end;
+            ``None`` where the next step predicts none (after a step not refined to the command
+            itself, a reset, a sync or a hold). The next step aims its linear model at the error
+            less the bend extrapolated from the last two, so that on a smooth command it is
+            exact without a Newton step.
     """
 
     q: FloatArray
@@ -223,6 +233,7 @@ class ControllerState:
     command_velocity: FloatArray
     ramps: FloatArray
     solve_states: npt.NDArray[np.int64]
+    bend: FloatArray | None
 
 
 def _is_real(value: object) -> bool:
@@ -761,6 +772,7 @@ class Controller:
             command_velocity=st.velocity.copy(),
             ramps=np.array(self.scheme.ramps, dtype=float),
             solve_states=kernel.solve_states_of(self._iscratch).copy(),
+            bend=st.bend[0, : int(self._sc.out[kernel.O_ROWS])].copy() if st.memory[kernel.M_BENDS] else None,
         )
 
     def _require_ready(self) -> None:
@@ -993,6 +1005,7 @@ class Controller:
         self._st.memory[M_RECOVERING] = 0.0
         self._pending = None  # a search from another configuration
         self._st.memory[kernel.M_JACOBIAN] = 0.0  # the last step's Jacobian is not of this q's step
+        self._st.memory[kernel.M_BENDS] = 0.0  # nor its bend
 
     def hold(self) -> FloatArray:
         """One cycle that brings the arm to rest within the acceleration limits; returns the command.
@@ -1026,6 +1039,7 @@ class Controller:
         st.memory[kernel.M_HAS_COMMAND] = 1.0
         st.memory[kernel.M_LEFT_ERROR] = 1.0
         st.memory[kernel.M_JACOBIAN] = 0.0
+        st.memory[kernel.M_BENDS] = 0.0
         st.velocity[:] = 0.0
         out: FloatArray = q.copy()
         return out
@@ -1280,6 +1294,7 @@ class Controller:
             limit_clamped=bool(flags & LIMIT_CLAMPED),
             task_bounded=bool(flags & TASK_BOUNDED),
             refined=int(sc.out[kernel.O_REFINED]),
+            converged=bool(sc.out[kernel.O_CONVERGED] != 0.0),
             task_mask=self._pr.mask.copy(),
             task_error=sc.et.copy(),
         )

@@ -73,7 +73,8 @@ P_BEST_SCORE = 5  # the best score of the last finished sweep on the + side, the
 P_BEST_S = 7  # and where, signed
 P_NEAR = 9  # the scores at q + h n and q - h n (the local slope along the self-motion)
 P_PHASE = 11  # the cycle count of the slope's turns (which of the two is refreshed, and when)
-PROBE = 12
+P_SLOPE = 12  # the local slope in use, and its change per cycle (a ramp to the latest: see the controller)
+PROBE = 14
 """Entries of the probe's memory after the joint values."""
 
 _SPEED_FLOOR = 0.05  # s_0, the weighted task speed below which the worst-direction term is held

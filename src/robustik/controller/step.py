@@ -43,6 +43,7 @@ from robustik.controller.foresight import (
     P_BEST_SCORE,
     P_NEAR,
     P_PHASE,
+    P_SLOPE,
     PROBE,
     SLOPE_STEP,
     foresight_work_size,
@@ -172,6 +173,7 @@ O_NULL = 5
 O_HERE = 6  # the foresight's score of the current configuration
 O_BEST = 7  # the best point's distance along the self-motion
 O_ROWS = 8  # k, the task's active rows
+O_CONVERGED = 9  # 1: the refinement's check found the step exact (within _REFINE_TOL of its target)
 O_WEIGHTS = 10  # (4,) the probe's weights (scratch)
 O_CURVATURE = 14  # the curvature along the last step that the model misses (see _curvature_stage)
 OUT = 15
@@ -183,6 +185,8 @@ M_STUCK = 2  # cycles of the current stuck window (see _stuck_stage)
 M_STUCK_ERROR = 3  # the error at the window's start
 M_RECOVERING = 4  # 1 while the arm moves to a recovery configuration
 M_JACOBIAN = 5  # the rows' signature (_row_signature) when ``State.jacobian`` holds the last step's, else 0
+M_BENDS = 6  # how many of ``State.bend``'s two are those of the last steps (0, 1 or 2; see _bend_stage)
+M_BEND_ROWS = 7  # the rows' signature they were measured with
 MEMORY = 8
 
 
@@ -206,6 +210,8 @@ class State(NamedTuple):
             the arm cannot follow the command, its self-motion is pulled back towards it).
         recovery: (n,) the configuration the arm moves to while recovering (memory M_RECOVERING).
         jacobian: (6, n) the task's packed Jacobian at the last step's start (memory M_JACOBIAN).
+        bend: (2, 6) what the task's motion of the last two refined steps added to its linear
+            model (the last step's first; packed rows, memory M_BENDS): see :func:`_bend_stage`.
     """
 
     q: FloatArray
@@ -221,6 +227,7 @@ class State(NamedTuple):
     anchor: FloatArray
     recovery: FloatArray
     jacobian: FloatArray
+    bend: FloatArray
 
 
 class Scratch(NamedTuple):
@@ -298,7 +305,7 @@ _TASK_VECTORS = 11  # the six-entry vectors of the task at the end of the scratc
 @nb.njit(cache=True)
 def state_size(n: int) -> int:
     """Length of the state buffer for n joints."""
-    return 15 * n + 16 + MEMORY + 6 + PROBE
+    return 15 * n + 16 + MEMORY + 6 + PROBE + 12
 
 
 @nb.njit(cache=True)
@@ -356,6 +363,8 @@ def state_views(buffer: FloatArray, n: int) -> State:
     recovery = buffer[o : o + n]
     o += n
     jacobian = matrix_view(buffer[o : o + 6 * n], 6, n)
+    o += 6 * n
+    bend = matrix_view(buffer[o : o + 12], 2, 6)
     return State(
         q,
         dq,
@@ -370,6 +379,7 @@ def state_views(buffer: FloatArray, n: int) -> State:
         anchor,
         recovery,
         jacobian,
+        bend,
     )
 
 
@@ -712,12 +722,17 @@ def _redundancy_stage(
     sc.out[O_NULL] = math.sqrt(speed) * s[S_RATE]  # the self-motion's speed [rad/s]
 
 
-_SLOPE_CYCLES = 2
+_SLOPE_CYCLES = 4
 """The foresight's local slope scores one of ``q +- h n`` every this many cycles, the two in turn (a
-score costs a walk of the chain and a factorization: about 0.5 us of a 7-joint step each cycle).
-On the tuning set's 7-joint arms (120 exact paths, 20 per arm and seed) scoring every cycle, every
-second and every fourth failed the same paths but one or two (20, 19 and 19 above 1 mm; the
-position and axis task 15 and 15, the position alone 25 and 25 of 100 with the UR arms)."""
+score costs a walk of the chain and a factorization, about 1 us of a 7-joint step), and the slope in
+use ramps to each new estimate over the cycles until the next, instead of jumping to it: the
+self-motion's speed then changes linearly between scores, which keeps the step's bend predictable
+(:func:`_bend_stage`). On the tuning set's 7-joint arms (120 exact paths, 20 per arm and seed, with
+the bend's prediction) every second cycle without the ramp and every fourth with it failed the same
+number of paths, arm by arm and seed by seed: 20 of 120 above 1 mm for the full pose, 8 of 100 for
+the position and axis and 27 of 100 for the position alone (with the UR arms). Of the exact steps of
+the tuning set's Panda, TIAGo and Baxter arms (five paths each), every second without the ramp let
+2.5-4.1 % skip their Newton step, every fourth with it 36-57 %."""
 
 
 @nb.njit(cache=True, inline="always")
@@ -794,6 +809,10 @@ def _foresight_stage(
     plus, minus = mem[P_NEAR], mem[P_NEAR + 1]
     if scored and math.isfinite(plus) and math.isfinite(minus):
         local = -(plus - minus) / (2.0 * SLOPE_STEP)  # -dS/ds
+    if fresh:  # (a ramp to the new estimate over the cycles until the next one)
+        mem[P_SLOPE + 1] = (local - mem[P_SLOPE]) / _SLOPE_CYCLES
+    mem[P_SLOPE] += mem[P_SLOPE + 1]
+    local = mem[P_SLOPE]
     mem[P_PHASE] = float((count + 1) % (2 * _SLOPE_CYCLES))
     best = 0 if mem[P_BEST_SCORE] <= mem[P_BEST_SCORE + 1] else 1
     best_score = mem[P_BEST_SCORE + best]
@@ -827,10 +846,10 @@ _ARRIVED = 1e-4  # [rad or m] the recovery is done within this of its configurat
 @nb.njit(cache=True, inline="always")
 def _row_signature(sc: Scratch, k: int) -> float:
     """A number > 0 that tells the task's active rows apart (1 plus a bit per row)."""
-    s = 1.0
+    s = 1
     for i in range(k):
-        s += 2.0 ** (1 + int(sc.rows[i]))
-    return s
+        s += 2 << int(sc.rows[i])  # (a shift: a power of two costs tens of ns)
+    return float(s)
 
 
 @nb.njit(cache=True, inline="always")
@@ -943,6 +962,42 @@ def _scale_stage(st: State, sc: Scratch, pr: Params) -> int:
     return SPEED_LIMITED if scale > 1.0 else 0
 
 
+_BEND_MAX = 1e-4
+"""[m and rad together] The largest prediction of :func:`_bend_stage` that is used: a step's bend is
+about half its square times the arm's curvature (1e-6 to 1e-5 at 300 Hz); one larger than this
+comes from an unusual step, and the next step's is not predicted from it."""
+
+
+@nb.njit(cache=True, inline="always")
+def _bend_stage(st: State, sc: Scratch, k: int) -> bool:
+    """Take the predicted bend of the step out of its task step ``sc.dxk``; whether it did.
+
+    The task's motion over a step is not its linear model ``J dq``: it is ``J dq + p`` with the bend
+    ``p`` about half ``dq``'s square times the curvature (1e-6 to 1e-5 after a step at 300 Hz),
+    which the refinement's Newton step removes at the cost of a kinematics pass and a solve. Along
+    a smooth command the bend changes little from one step to the next, so the last two refined
+    steps' (:func:`_commit_stage`) extrapolate to this one's: the solve aims at ``dx - p`` instead,
+    and where the prediction is within the refinement's tolerance the first check finds the step
+    exact, with no Newton step. A poor prediction costs nothing but that Newton step, which
+    corrects it as it corrects the linear model's error.
+    """
+    count = int(st.memory[M_BENDS])
+    if count == 0 or st.memory[M_BEND_ROWS] != _row_signature(sc, k):
+        return False
+    norm = 0.0
+    for i in range(k):
+        p = st.bend[0, i]
+        if count > 1:
+            p += st.bend[0, i] - st.bend[1, i]  # (linear in time: the bend's change continues)
+        sc.e2k[i] = p
+        norm += p * p
+    if not norm <= _BEND_MAX * _BEND_MAX:
+        return False
+    for i in range(k):
+        sc.dxk[i] -= sc.e2k[i]
+    return True
+
+
 @nb.njit(cache=True, inline="always")
 def _refine_stage(
     frames: FloatArray,
@@ -992,6 +1047,7 @@ def _refine_stage(
         for i in range(k):
             err2 += sc.e2k[i] * sc.e2k[i]
         if err2 < _REFINE_TOL * _REFINE_TOL:
+            sc.out[O_CONVERGED] = 1.0
             break
         Jr = sc.J2t  # (Jt stays the Jacobian at the step's start, for the next step's curvature)
         pack_jacobian_into(sc.T, tool, sc.J, sc.rows, k, Jr)
@@ -1094,16 +1150,31 @@ def _commit_stage(Tt: FloatArray, st: State, sc: Scratch, pr: Params, wq: FloatA
             st.command[i, j] = Tt[i, j]
     st.memory[M_HAS_COMMAND] = 1.0
     # The task's Jacobian at this step's start, for the next step's curvature (with the option on):
-    # only after a step that the refinement did not take (a refined step is exact to its reference
-    # by Newton steps, which account for the curvature along it).
+    # only after a step that the refinement did not find exact (a refined step is exact to its
+    # reference by Newton steps, or by the bend's prediction, which account for the curvature along it).
     k = int(sc.out[O_ROWS])
-    if pr.settings[S_CURVATURE] != 0.0 and sc.out[O_REFINED] == 0.0:
+    if pr.settings[S_CURVATURE] != 0.0 and sc.out[O_REFINED] == 0.0 and sc.out[O_CONVERGED] == 0.0:
         for i in range(k):
             for j in range(n):
                 st.jacobian[i, j] = sc.Jt[i, j]
         st.memory[M_JACOBIAN] = _row_signature(sc, k)
     else:
         st.memory[M_JACOBIAN] = 0.0
+    # The step's bend, after a refined step towards the command itself (see _bend_stage).
+    towards_command = sc.out[O_SPLIT] == 0.0 and not flags & (TASK_BOUNDED | RECOVERING)
+    if sc.out[O_CONVERGED] != 0.0 and towards_command and pr.settings[S_BOUNDED] != 0.0:
+        signature = _row_signature(sc, k)
+        same = st.memory[M_BENDS] > 0.0 and st.memory[M_BEND_ROWS] == signature
+        for i in range(k):
+            p = sc.ek[i] - sc.e2k[i]
+            for j in range(n):
+                p -= sc.Jt[i, j] * sc.dq[j]
+            st.bend[1, i] = st.bend[0, i]
+            st.bend[0, i] = p
+        st.memory[M_BENDS] = 2.0 if same else 1.0
+        st.memory[M_BEND_ROWS] = signature
+    else:
+        st.memory[M_BENDS] = 0.0
     # Whether this step left an error for the next to split off, budget and brake: a shortened,
     # scaled, clipped, held or weighted step. Damping alone does not count: inside a singularity
     # region each damped step leaves part of its error, which the next step's e takes up at once.
@@ -1204,6 +1275,7 @@ def control_cycle(
     sc.out[O_DAMPING] = damping
     sc.out[O_SOLVES] = 0.0
     sc.out[O_NULL] = 0.0
+    sc.out[O_CONVERGED] = 0.0
     if not damping >= 0.0:
         for i in range(n):
             sc.dq_requested[i] = math.nan
@@ -1219,6 +1291,8 @@ def control_cycle(
             elif sc.out[O_SPLIT] != 0.0:
                 flags |= _unbounded_solve(sc, pr, wq, damping, st) & ~HELD
             if not flags & RECOVERING:
+                if sc.out[O_SPLIT] == 0.0 and not flags & TASK_BOUNDED:
+                    _bend_stage(st, sc, k)
                 redundant = int(pr.settings[S_OBJECTIVE]) != NO_OBJECTIVE and n > k
                 _self_motion_stage(st, sc, pr, wq, every, index, redundant)
                 factored = redundant and int(pr.settings[S_OBJECTIVE]) == FORESIGHT

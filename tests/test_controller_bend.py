@@ -1,0 +1,113 @@
+"""The step's bend: the task motion beyond its linear model, measured and predicted.
+
+Oracles: the kinematics at the two ends of each step (``Robot.fk``, ``Robot.jacobian``), and the
+error of each command after its step measured by those kinematics, not by the controller.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robustik import robots
+from robustik.controller import Controller
+from robustik.spatial import so3_log
+
+Q0 = np.radians([30, -70, 80, -60, 60, 20])  # a UR5 well away from its singularities and limits
+TOL = 1e-9  # the refinement's tolerance [m and rad]
+
+
+def _smooth_path(robot, q0: np.ndarray, steps: int = 600, rate: float = 300.0) -> np.ndarray:
+    """FK of a slow joint-space wiggle from rest (2 s at 300 Hz), exactly reachable."""
+    t = np.arange(steps) / rate
+    Q = q0 + 0.15 * np.sin(np.pi * 0.25 * t**2)[:, None] * np.array([1, -0.5, 0.7, 1, -1, 0.5])
+    return robot.fk(Q)
+
+
+def test_the_bend_is_the_task_motion_beyond_its_linear_model():
+    robot = robots.ur5()
+    ctrl = Controller(robot)
+    ctrl.reset(Q0)
+    measured = 0
+    for T in _smooth_path(robot, Q0):
+        q0 = ctrl.q.copy()
+        ctrl.step(T)
+        bend = ctrl.state().bend
+        if bend is None:
+            continue
+        measured += 1
+        dq = ctrl.q - q0
+        T0, T1 = robot.fk(q0), robot.fk(ctrl.q)
+        motion = np.concatenate([T1[:3, 3] - T0[:3, 3], so3_log(T1[:3, :3] @ T0[:3, :3].T)])
+        expected = motion - robot.jacobian(q0) @ dq
+        # The bend is measured against the command, which the step reaches to within TOL.
+        np.testing.assert_allclose(bend, expected, rtol=0, atol=2 * TOL)
+        # Second order: far below the step's own motion (about |dq|^2 times the curvature).
+        if np.linalg.norm(motion) > 1e-6:
+            assert np.linalg.norm(bend) < 0.1 * np.linalg.norm(motion)
+    assert measured > 500  # every exact step but the first ones (the path starts from rest)
+
+
+def test_on_a_smooth_command_the_predicted_bend_spares_the_newton_step():
+    robot = robots.ur5()
+    ctrl = Controller(robot)
+    ctrl.reset(Q0)
+    spared = exact = 0
+    for T in _smooth_path(robot, Q0):
+        q = ctrl.step(T)
+        rec = ctrl.last
+        if rec.converged:
+            exact += 1
+            spared += rec.refined == 0
+        # Where the step says it converged, the kinematics agree: within TOL of the command.
+        if rec.converged:
+            Tq = robot.fk(q)
+            assert np.linalg.norm(Tq[:3, 3] - T[:3, 3]) < TOL
+            assert np.linalg.norm(so3_log(T[:3, :3] @ Tq[:3, :3].T)) < TOL
+    assert exact > 550
+    # Without the prediction a step from the linear model errs 1e-6 to 1e-5 and needs a Newton
+    # step; with it most of this path's steps need none.
+    assert spared > 0.5 * exact
+
+
+def test_the_first_step_of_new_rows_is_not_predicted_from_other_rows():
+    robot = robots.ur5()
+    ctrl = Controller(robot)
+    ctrl.reset(Q0)
+    targets = _smooth_path(robot, Q0)
+    for T in targets[:300]:
+        ctrl.step(T)
+    assert ctrl.state().bend is not None and ctrl.state().bend.shape == (6,)
+    position = [1, 1, 1, 0, 0, 0]
+    ctrl.step(targets[300], mask=position)
+    # A bend of the six rows is not one of the three: this step is the linear model's, refined.
+    assert ctrl.last.converged and ctrl.last.refined >= 1
+    assert ctrl.state().bend.shape == (3,)
+    spared = 0
+    for T in targets[301:400]:
+        ctrl.step(T, mask=position)
+        spared += ctrl.last.converged and ctrl.last.refined == 0
+    assert spared > 50  # and from the next steps on, the three rows' own bends are
+
+
+def test_a_reset_a_sync_and_a_hold_forget_the_bend():
+    robot = robots.ur5()
+    ctrl = Controller(robot)
+    targets = _smooth_path(robot, Q0)
+
+    def run() -> None:
+        ctrl.reset(Q0)
+        for T in targets[:200]:
+            ctrl.step(T)
+        assert ctrl.state().bend is not None
+
+    run()
+    ctrl.reset(Q0)
+    assert ctrl.state().bend is None
+    run()
+    ctrl.sync(ctrl.q + 0.01)
+    assert ctrl.state().bend is None
+    ctrl.step(targets[200])  # after a sync the error is split off: no bend of a step to the command
+    assert ctrl.state().bend is None
+    run()
+    ctrl.hold()
+    assert ctrl.state().bend is None
