@@ -60,8 +60,10 @@ def test_exact_tracking_away_from_singularities(name, solve):
         assert rec.damping == 0.0
         np.testing.assert_array_equal(rec.joint_weights, np.ones(robot.n))
         assert not (rec.speed_limited or rec.limit_clamped or rec.task_bounded)
-        # Exact to the refinement's tolerance (1e-9 m and rad), the step's own check of its end.
-        np.testing.assert_allclose(robot.fk(q), T, rtol=0, atol=1e-9)
+        # Exact to the refinement's tolerance (1e-9 m and rad), the step's own check of its end
+        # (the bounded solve's steps predict their bend, which may leave them anywhere below it;
+        # the literal method's are refined by Newton steps alone, to rounding).
+        np.testing.assert_allclose(robot.fk(q), T, rtol=0, atol=1e-9 if solve == "bounded" else 1e-12)
 
 
 def test_single_solve_is_exact_without_refinement():

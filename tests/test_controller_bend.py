@@ -111,3 +111,64 @@ def test_a_reset_a_sync_and_a_hold_forget_the_bend():
     run()
     ctrl.hold()
     assert ctrl.state().bend is None
+
+
+def test_a_bend_of_other_rows_is_not_applied():
+    # Two controllers in lockstep; at the change of rows one of them has its bends cleared: the
+    # other's stale six-row bend must change nothing, bit for bit.
+    from robustik.controller import step as kernel
+
+    robot = robots.ur5()
+    targets = _smooth_path(robot, Q0)
+    a, b = Controller(robot), Controller(robot)
+    for ctrl in (a, b):
+        ctrl.reset(Q0)
+        for T in targets[:300]:
+            ctrl.step(T)
+    assert a.state().bend is not None
+    b._st.memory[kernel.M_BENDS] = 0.0
+    position = [1, 1, 1, 0, 0, 0]
+    np.testing.assert_array_equal(a.step(targets[300], mask=position), b.step(targets[300], mask=position))
+
+
+def test_a_step_not_aimed_at_the_command_itself_forgets_the_bend():
+    robot = robots.ur5()
+    ctrl = Controller(robot)
+    ctrl.reset(Q0)
+    targets = _smooth_path(robot, Q0)
+    for T in targets[:300]:
+        ctrl.step(T)
+    assert ctrl.state().bend is not None
+    far = targets[300].copy()
+    far[:3, 3] += (0.3, 0.0, 0.0)  # far beyond one step: the task step is shortened
+    ctrl.step(far)
+    assert ctrl.last.task_bounded
+    assert ctrl.state().bend is None
+
+
+def test_the_foresight_slope_ramps_between_its_scores():
+    # A redundant arm: the slope in use changes by the same amount every cycle between two scores
+    # (a ramp to each new estimate), so the self-motion's speed changes linearly between them.
+    from robustik.controller import step as kernel
+    from robustik.controller.foresight import P_PHASE
+
+    robot = robots.panda()
+    q0 = np.array([0.1, -0.4, 0.2, -2.0, 0.1, 1.8, 0.6])
+    ctrl = Controller(robot)
+    ctrl.reset(q0)
+    t = np.arange(600) / 300.0
+    Q = q0 + 0.2 * np.sin(np.pi * 0.25 * t**2)[:, None] * np.array([1, -0.5, 0.7, 1, -1, 0.5, 0.8])
+    slopes, fresh = [], []
+    for T in robot.fk(Q):
+        count = int(ctrl._st.probe[robot.n + P_PHASE])
+        ctrl.step(T)
+        fresh.append(count % kernel._SLOPE_CYCLES == 0)
+        slopes.append(ctrl._sc.out[kernel.O_BEST])
+    change = np.diff(slopes)
+    scale = np.max(np.abs(change))
+    assert scale > 0.0  # the slope moves
+    bent = [abs(change[i] - change[i - 1]) > 1e-12 * scale for i in range(1, len(change))]
+    kept = [not b for i, b in enumerate(bent) if not fresh[i + 2]]
+    assert all(kept) and len(kept) > 400
+    turned = sum(b for i, b in enumerate(bent) if fresh[i + 2])
+    assert turned > 50  # and each score sets a new ramp

@@ -150,7 +150,8 @@ class StepRecord:
         q: (n,) the joint command sent [rad or m].
         dq: (n,) the step applied.
         dq_requested: (n,) the solve's step before the guard.
-        dx: (6,) the bounded task step that was solved for (in the task frame; 0 in free rows).
+        dx: (6,) the bounded task step (in the task frame; 0 in free rows); the solve aims at it
+            less the step's predicted bend where there is one (``ControllerState.bend``).
         error: (6,) the full pose error before the step, ``[p* - p; log(R* R^T)]``.
         pos_error: Norm of the position error before the step [m].
         rot_error: Norm of the rotation error before the step [rad].
@@ -170,7 +171,9 @@ class StepRecord:
         refined: Newton steps added within the cycle.
         converged: Whether the kinematics at the new configuration found the step within the
             refinement's tolerance (1e-9 m and rad) of its target, after ``refined`` Newton steps
-            (none where the predicted bend of the step already brought it there).
+            (none where the predicted bend of the step already brought it there). False also after
+            a step that took all ``refine`` Newton steps: the check of its end is then the next
+            step's kinematics, and no bend is recorded from it.
         task_mask: (6,) the row weights of the step's task (0: a row it left free).
         task_error: (6,) the error in the task's frame, zeros in the rows it left free.
     """
@@ -218,9 +221,10 @@ class ControllerState:
             after a reset.
         bend: (k,) what the task's motion over the last step added to its linear model ``J dq``
             (the step's k task rows, in the task frame), measured by the kinematics at its end;
-            ``None`` where the next step predicts none (after a step not refined to the command
-            itself, a reset, a sync or a hold). The next step aims its linear model at the error
-            less the bend extrapolated from the last two, so that on a smooth command it is
+            ``None`` where none was recorded (after a step not found exact towards the command
+            itself, a reset, a sync or a hold). Where the next step aims at the command itself
+            with the same rows, its linear model aims at the error less the bend extrapolated
+            from the last two (unless that is above 1e-4), so that on a smooth command it is
             exact without a Newton step.
     """
 
@@ -1033,6 +1037,8 @@ class Controller:
         st.dq_requested[:] = dq
         sc.dq[:] = dq
         sc.out[kernel.O_FLAGS] = HELD
+        sc.out[kernel.O_REFINED] = 0.0
+        sc.out[kernel.O_CONVERGED] = 0.0
         T = np.empty((4, 4))
         chain_single(self._frames, st.q, T, self.robot._no_j, self.robot._no_a)
         st.command[:] = T

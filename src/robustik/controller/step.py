@@ -10,6 +10,7 @@ r"""One control step, compiled, in named stages over named state.
    (:func:`~robustik.schemes.kernel.scheme_update_into`);
 5. **bounds**: each joint's interval for its step (:mod:`robustik.controller.bounds`);
 6. **solve**: the weighted cost (17) minimised over the box (:mod:`robustik.controller.lsq`),
+   aimed at the task step less its predicted bend (:func:`_bend_stage`),
    with the correction of an old error budgeted and braked first; or, for the paper's literal
    method, (17) solved once and scaled uniformly to the speed limits;
 7. **redundancy**: a secondary objective in the null space of the free joints
@@ -274,7 +275,7 @@ class Scratch(NamedTuple):
     fbk: FloatArray  # (6,) the bounded command motion
     vk: FloatArray  # (6,) the command's velocity estimate in the task frame
     v2k: FloatArray  # (6,) the same at the foresight's configuration
-    e2k: FloatArray  # (6,) the refinement's error
+    e2k: FloatArray  # (6,) the refinement's error (before it, the bend's prediction)
     rows: FloatArray  # (6,) the rows' indices among the six
     # Six-entry vectors in the task frame, zeros in the inactive rows:
     et: FloatArray  # (6,) the task error
