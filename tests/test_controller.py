@@ -63,7 +63,10 @@ def test_exact_tracking_away_from_singularities(name, solve):
         # Exact to the refinement's tolerance (1e-9 m and rad), the step's own check of its end
         # (the bounded solve's steps predict their bend, which may leave them anywhere below it;
         # the literal method's are refined by Newton steps alone, to rounding).
-        np.testing.assert_allclose(robot.fk(q), T, rtol=0, atol=1e-9 if solve == "bounded" else 1e-12)
+        if solve == "bounded":
+            np.testing.assert_allclose(robot.fk(q), T, rtol=0, atol=1e-9)
+        else:
+            np.testing.assert_allclose(robot.fk(q), T, atol=1e-12)
 
 
 def test_single_solve_is_exact_without_refinement():

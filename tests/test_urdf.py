@@ -844,7 +844,9 @@ def test_hostile_documents_raise_typed_errors_fast(name, tmp_path):
     assert needle in str(err)
     assert SECRET not in str(err)
     assert len(str(err)) < 6000  # names are listed, but huge documents do not flood the message
-    assert elapsed < 1.0
+    # No pathological work on a hostile document (quadratic parsing of these takes minutes): a bound
+    # loose enough for a loaded machine, where the suite and the compiled tests share two cores.
+    assert elapsed < 5.0
 
 
 def test_large_star_message_is_cut():
