@@ -23,6 +23,17 @@ def _smooth_path(robot, q0: np.ndarray, steps: int = 600, rate: float = 300.0) -
     return robot.fk(Q)
 
 
+def _part_way(steps: int) -> tuple[Controller, np.ndarray]:
+    """A UR5's controller after the first ``steps`` commands of the smooth path, and the path."""
+    robot = robots.ur5()
+    ctrl = Controller(robot)
+    ctrl.reset(Q0)
+    targets = _smooth_path(robot, Q0)
+    for T in targets[:steps]:
+        ctrl.step(T)
+    return ctrl, targets
+
+
 def test_the_bend_is_the_task_motion_beyond_its_linear_model():
     robot = robots.ur5()
     ctrl = Controller(robot)
@@ -70,12 +81,7 @@ def test_on_a_smooth_command_the_predicted_bend_spares_the_newton_step():
 
 
 def test_the_first_step_of_new_rows_is_not_predicted_from_other_rows():
-    robot = robots.ur5()
-    ctrl = Controller(robot)
-    ctrl.reset(Q0)
-    targets = _smooth_path(robot, Q0)
-    for T in targets[:300]:
-        ctrl.step(T)
+    ctrl, targets = _part_way(300)
     assert ctrl.state().bend is not None and ctrl.state().bend.shape == (6,)
     position = [1, 1, 1, 0, 0, 0]
     ctrl.step(targets[300], mask=position)
@@ -90,25 +96,17 @@ def test_the_first_step_of_new_rows_is_not_predicted_from_other_rows():
 
 
 def test_a_reset_a_sync_and_a_hold_forget_the_bend():
-    robot = robots.ur5()
-    ctrl = Controller(robot)
-    targets = _smooth_path(robot, Q0)
-
-    def run() -> None:
-        ctrl.reset(Q0)
-        for T in targets[:200]:
-            ctrl.step(T)
-        assert ctrl.state().bend is not None
-
-    run()
+    ctrl, targets = _part_way(200)
+    assert ctrl.state().bend is not None
     ctrl.reset(Q0)
     assert ctrl.state().bend is None
-    run()
+    ctrl, targets = _part_way(200)
     ctrl.sync(ctrl.q + 0.01)
     assert ctrl.state().bend is None
     ctrl.step(targets[200])  # after a sync the error is split off: no bend of a step to the command
     assert ctrl.state().bend is None
-    run()
+    ctrl, targets = _part_way(200)
+    assert ctrl.state().bend is not None
     ctrl.hold()
     assert ctrl.state().bend is None
 
@@ -118,13 +116,7 @@ def test_a_bend_of_other_rows_is_not_applied():
     # other's stale six-row bend must change nothing, bit for bit.
     from robustik.controller import step as kernel
 
-    robot = robots.ur5()
-    targets = _smooth_path(robot, Q0)
-    a, b = Controller(robot), Controller(robot)
-    for ctrl in (a, b):
-        ctrl.reset(Q0)
-        for T in targets[:300]:
-            ctrl.step(T)
+    (a, targets), (b, _) = _part_way(300), _part_way(300)
     assert a.state().bend is not None
     b._st.memory[kernel.M_BENDS] = 0.0
     position = [1, 1, 1, 0, 0, 0]
@@ -132,12 +124,7 @@ def test_a_bend_of_other_rows_is_not_applied():
 
 
 def test_a_step_not_aimed_at_the_command_itself_forgets_the_bend():
-    robot = robots.ur5()
-    ctrl = Controller(robot)
-    ctrl.reset(Q0)
-    targets = _smooth_path(robot, Q0)
-    for T in targets[:300]:
-        ctrl.step(T)
+    ctrl, targets = _part_way(300)
     assert ctrl.state().bend is not None
     far = targets[300].copy()
     far[:3, 3] += (0.3, 0.0, 0.0)  # far beyond one step: the task step is shortened
